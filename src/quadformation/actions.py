@@ -1,0 +1,72 @@
+"""The one place where normalised actions in [-1, 1] become physical commands.
+
+* ``acceleration`` (and its ideal-plant variant): ``u = acceleration_scale · a``,
+  m/s² per axis (a ∈ [-1, 1]³).
+* ``thrust_torque``: ``T = T_min + (a0 + 1)/2 · (T_max − T_min)`` (N) and
+  ``τ_k = τ_max,k · a_k`` (a ∈ [-1, 1]⁴), from the scenario's actuator limits.
+
+Actions outside the box or non-finite raise; nothing is clipped here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._types import FloatArray
+from .scenario import Scenario
+from .world import COMMAND_DIM, MODE_THRUST_TORQUE, MODES
+
+DEFAULT_ACCELERATION_SCALE = 40.0  # m/s²; see docs/env.md for how it was chosen
+
+
+@dataclass(frozen=True, eq=False)
+class ActionScale:
+    """Affine map between the normalised action box and physical commands."""
+
+    mode: str
+    offset: FloatArray  # (A,)
+    scale: FloatArray  # (A,)
+
+    @classmethod
+    def for_scenario(
+        cls, scenario: Scenario, mode: str, acceleration_scale: float = DEFAULT_ACCELERATION_SCALE
+    ) -> ActionScale:
+        if mode not in MODES:
+            raise ValueError(f"action_mode={mode!r} is not one of {sorted(MODES)}")
+        if not (np.isfinite(acceleration_scale) and acceleration_scale > 0):
+            raise ValueError(f"acceleration_scale={acceleration_scale!r}: must be finite and > 0")
+        if MODES[mode] == MODE_THRUST_TORQUE:
+            t_lo, t_hi = scenario.actuator.thrust_min, scenario.thrust_max
+            offset = np.array([0.5 * (t_lo + t_hi), 0.0, 0.0, 0.0])
+            scale = np.array([0.5 * (t_hi - t_lo), *scenario.actuator.torque_max])
+        else:
+            offset = np.zeros(3)
+            scale = np.full(3, float(acceleration_scale))
+        return cls(mode, offset, scale)
+
+    @property
+    def dim(self) -> int:
+        return COMMAND_DIM[MODES[self.mode]]
+
+    def to_physical(self, action: np.ndarray) -> FloatArray:
+        """Physical command (float64) for normalised actions (..., A)."""
+        return self.offset + self.scale * np.asarray(action, dtype=np.float64)
+
+    def to_normalized(self, command: np.ndarray) -> FloatArray:
+        """Inverse of :meth:`to_physical` (no clipping)."""
+        return (np.asarray(command, dtype=np.float64) - self.offset) / self.scale
+
+
+def check_actions(actions: np.ndarray, where: str = "actions") -> None:
+    """Raise ValueError naming the first non-finite or out-of-box entry."""
+    a = np.asarray(actions)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(f"{where}{list(idx)} = {a[idx]!r}: actions must be finite numbers")
+    out = np.abs(a) > 1.0
+    if out.any():
+        idx = tuple(int(v) for v in np.argwhere(out)[0])
+        raise ValueError(f"{where}{list(idx)} = {float(a[idx])!r}: outside the action box [-1, 1]")

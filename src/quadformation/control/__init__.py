@@ -1,0 +1,1 @@
+"""Controllers and observers of the paper: simulator-free systems with explicit state."""

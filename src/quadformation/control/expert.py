@@ -1,0 +1,212 @@
+"""The paper's controller as a batched policy over local observations.
+
+Position loop (acceleration and thrust_torque modes), per agent i and axis::
+
+    (23)  u_i = −Σ_j a_ij [k_p sig^{α1}(p_i − p_j − Δ_ij) + k_d sig^{α2}(v_i − v_j)]
+                − b_i [k_p sig^{α1}(p_i − χ_d − Δ_i + Δ̄) + k_d sig^{α2}(v_i − χ̇_d)]
+                + χ̈_d − δ̂_i
+    (20)  finite-time observer of δ_i on v̇_i = ū_i + δ_i, using the realised
+          control ū_i of the last period (NOTES.md), Euler-discretised at the
+          control period.
+
+Attitude loop (thrust_torque mode only; in acceleration mode the world runs it
+at the physics rate): (26) → T_d, Φ_d; derivative source; (30) and (32).
+
+Everything is read from the observation vector (``observation.ObsLayout``), so
+the policy is distributed by construction: agent i's action depends only on its
+own row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .._types import Float32Array
+from . import laws
+from .gains import Gains
+
+# Per-row controller state: [v̂ (3), δ̂ (3), v_prev (3), ω̂ (3), d̂' (3), ω_prev (3),
+# z (9: differentiator), initialised (1)]
+EXPERT_STATE_DIM = 28
+
+
+@njit(cache=True)
+def _expert_kernel(
+    obs,
+    state,
+    pos_gains,
+    att_gains,
+    nominal,
+    tc,
+    mode_tt,
+    K,
+    prev_at,
+    neigh_at,
+    offset,
+    scale,
+    out,
+    clipped,
+):
+    k_p, k_d, a1, a2 = pos_gains[0], pos_gains[1], pos_gains[2], pos_gains[3]
+    lam1, lam2, use_pobs = pos_gains[4], pos_gains[5], pos_gains[6] > 0.5
+    a_p, a_d, b1, b2 = att_gains[0], att_gains[1], att_gains[2], att_gains[3]
+    rho1, rho2, deriv = att_gains[4], att_gains[5], int(att_gains[6])
+    lip, omega, psi_d, use_aobs = att_gains[7], att_gains[8], att_gains[9], att_gains[10] > 0.5
+    m_nom, g = nominal[0], nominal[1]
+    u = np.zeros(3)
+    ang_d = np.zeros(3)
+    cmd = np.zeros(4)
+    for r in range(obs.shape[0]):
+        o = obs[r]
+        st = state[r]
+        first = st[27] == 0.0
+        # (20): advance the position observer over the last period.
+        for k in range(3):
+            v = np.float64(o[k])
+            if first:
+                st[k] = v
+                st[3 + k] = 0.0
+            else:
+                st[k], st[3 + k] = laws.observer_step(
+                    st[k], st[3 + k], st[6 + k], np.float64(o[9 + k]), lam1, lam2, tc
+                )
+            st[6 + k] = v
+        # (23): distributed finite-time formation law.
+        bi = np.float64(o[15])
+        for k in range(3):
+            acc = np.float64(o[12 + k])
+            for s in range(K):
+                base = neigh_at + 8 * s
+                if o[base] > 0.5:
+                    w = np.float64(o[base + 1])
+                    acc -= w * (
+                        k_p * laws.sig(np.float64(o[base + 2 + k]), a1)
+                        + k_d * laws.sig(np.float64(o[base + 5 + k]), a2)
+                    )
+            if bi > 0.0:
+                acc -= bi * (
+                    k_p * laws.sig(np.float64(o[16 + k]), a1)
+                    + k_d * laws.sig(np.float64(o[19 + k]), a2)
+                )
+            if use_pobs:
+                acc -= st[3 + k]
+            u[k] = acc
+        if not mode_tt:
+            for k in range(3):
+                cmd[k] = u[k]
+        else:
+            thrust, ang_d[0], ang_d[1] = laws.thrust_and_attitude(u[0], u[1], u[2], m_nom, g, psi_d)
+            ang_d[2] = psi_d
+            cmd[0] = thrust
+            for k in range(3):
+                ang = np.float64(o[3 + k])
+                rate = np.float64(o[6 + k])
+                arm = nominal[6] if k == 2 else nominal[5]
+                b_in = arm / nominal[2 + k]
+                # (30): advance the attitude observer over the last period with the
+                # torque applied then (the previous action).
+                if first:
+                    st[9 + k] = rate
+                    st[12 + k] = 0.0
+                    st[18 + 3 * k] = ang_d[k]
+                else:
+                    tau_prev = offset[1 + k] + scale[1 + k] * np.float64(o[prev_at + 1 + k])
+                    st[9 + k], st[12 + k] = laws.observer_step(
+                        st[9 + k], st[12 + k], st[15 + k], b_in * tau_prev, rho1, rho2, tc
+                    )
+                st[15 + k] = rate
+                z0, z1, z2 = st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k]
+                if deriv == laws.DERIV_LEVANT:
+                    z0, z1, z2 = laws.levant_step(z0, z1, z2, ang_d[k], lip, tc)
+                elif deriv == laws.DERIV_LINEAR:
+                    z0, z1, z2 = laws.linear_step(z0, z1, z2, ang_d[k], omega, tc)
+                else:
+                    z1, z2 = 0.0, 0.0
+                st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k] = z0, z1, z2
+                dhat = st[12 + k] if use_aobs else 0.0
+                alpha = laws.attitude_law(ang_d[k], z1, z2, ang, rate, dhat, a_p, a_d, b1, b2)
+                cmd[1 + k] = nominal[2 + k] / arm * alpha  # (32)
+        st[27] = 1.0
+        n_out = out.shape[1]
+        clip = False
+        for k in range(n_out):
+            a = (cmd[k] - offset[k]) / scale[k]
+            if a > 1.0:
+                a = 1.0
+                clip = True
+            elif a < -1.0:
+                a = -1.0
+                clip = True
+            out[r, k] = a
+        clipped[r] = clip
+
+
+class ExpertCore:
+    """Array form of the expert: rows of observations in, normalised actions out.
+
+    The policy saturates its own output at the action box (a real controller's
+    actuator limit) and reports it in ``clipped`` after each call.
+    """
+
+    def __init__(
+        self,
+        gains: Gains,
+        *,
+        mode: str,
+        layout: object,
+        nominal: np.ndarray,  # [m°, g, J°1, J°2, J°3, l°, c°]
+        control_period: float,
+        offset: np.ndarray,
+        scale: np.ndarray,
+    ) -> None:
+        self.gains = gains
+        self._tt = mode == "thrust_torque"
+        self._layout = layout
+        self._pos = gains.position_array()
+        self._att = gains.attitude_array()
+        self._nominal = np.ascontiguousarray(nominal, dtype=np.float64)
+        self._tc = float(control_period)
+        self._offset = np.ascontiguousarray(offset, dtype=np.float64)
+        self._scale = np.ascontiguousarray(scale, dtype=np.float64)
+        self._state = np.zeros((0, EXPERT_STATE_DIM))
+        self.clipped = np.zeros(0, dtype=bool)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Forget observer and differentiator state (all rows, or the given ones)."""
+        if rows is None:
+            self._state = np.zeros((0, EXPERT_STATE_DIM))
+        else:
+            self._state[rows] = 0.0
+
+    def __call__(self, obs: Float32Array) -> Float32Array:
+        """Actions (R, A) float32 for observations (R, size)."""
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        rows = obs.shape[0]
+        if self._state.shape[0] != rows:
+            if self._state.shape[0] != 0:
+                raise ValueError(
+                    f"expert was driven with {self._state.shape[0]} rows and now gets {rows}; "
+                    "call reset() between batch shapes"
+                )
+            self._state = np.zeros((rows, EXPERT_STATE_DIM))
+            self.clipped = np.zeros(rows, dtype=bool)
+        out = np.empty((rows, len(self._scale)), dtype=np.float32)
+        lay = self._layout
+        _expert_kernel(
+            obs,
+            self._state,
+            self._pos,
+            self._att,
+            self._nominal,
+            self._tc,
+            self._tt,
+            lay.max_in_degree,
+            lay.prev_action,
+            lay.neighbours,  # type: ignore[attr-defined]
+            self._offset,
+            self._scale,
+            out,
+            self.clipped,
+        )
+        return out

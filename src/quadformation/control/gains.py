@@ -1,0 +1,190 @@
+"""Controller and observer gains of Theorems 11 and 15, Lemmas 10 and 14, with presets.
+
+Two presets ship:
+
+* ``"paper"``: the printed gains of Section 4.1 (k_p = a_p = 3.5, k_d = a_d = 4.5,
+  α1 = β1 = 3/4, λ1 = 4, λ2 = 1, ρ1 = 5, ρ2 = 2). Its attitude loop is as slow as
+  its position loop; docs/reproduction.md measures what that does in the
+  coupled plant.
+* ``"default"``: the paper's position loop and position observer unchanged, with
+  a faster attitude loop and attitude observer so that the inner loop realises
+  the virtual control the position loop assumes (time-scale separation).
+  The values and the measurement that chose them are in docs/reproduction.md.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from .laws import DERIVATIVE_SOURCES
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains of the distributed formation law (23), observers (20)/(30) and attitude law (32).
+
+    Attributes:
+        k_p, k_d: position-loop gains of (23) (1/s², 1/s in the linear limit).
+        alpha1: exponent α1 ∈ (0, 1) of (23); α2 = 2α1/(1 + α1) is derived.
+        lambda1, lambda2: position observer (20) gains λ1 (√(m/s²)·… ), λ2 (m/s³).
+        a_p, a_d: attitude-law gains of (32).
+        beta1: exponent β1 ∈ (0, 1) of (32); β2 = 2β1/(1 + β1) is derived.
+        rho1, rho2: attitude observer (30) gains ρ1, ρ2 (rad/s³ for ρ2).
+        derivative: source of φ̇_d, φ̈_d (θ, ψ alike) in (32): "none" (zero
+            feed-forward), "levant" (finite-time differentiator), "linear"
+            (linear tracking differentiator).
+        levant_lipschitz: L of the Levant differentiator (bound on |Φ_d'''|, rad/s³).
+        linear_bandwidth: ω of the linear tracking differentiator (rad/s).
+        psi_d: desired yaw ψ_d (rad), the free variable of (26).
+        position_observer, attitude_observer: switch the observers' compensation
+            on or off (off gives the "no observer" ablation).
+    """
+
+    k_p: float = 3.5
+    k_d: float = 4.5
+    alpha1: float = 0.75
+    lambda1: float = 4.0
+    lambda2: float = 1.0
+    a_p: float = 3.5
+    a_d: float = 4.5
+    beta1: float = 0.75
+    rho1: float = 5.0
+    rho2: float = 2.0
+    derivative: str = "none"
+    levant_lipschitz: float = 50.0
+    linear_bandwidth: float = 40.0
+    psi_d: float = 0.0
+    position_observer: bool = True
+    attitude_observer: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "derivative":
+                if v not in DERIVATIVE_SOURCES:
+                    raise ValueError(
+                        f"gains.derivative={v!r} is not one of {sorted(DERIVATIVE_SOURCES)}"
+                    )
+            elif f.type in ("bool", bool):
+                if not isinstance(v, bool | np.bool_):
+                    raise TypeError(f"gains.{f.name}={v!r}: expected true or false")
+            else:
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    raise TypeError(f"gains.{f.name}={v!r}: expected a finite number")
+                if f.name in ("alpha1", "beta1") and not 0.0 < v < 1.0:
+                    raise ValueError(f"gains.{f.name}={v!r}: must lie in (0, 1)")
+                if f.name != "psi_d" and v <= 0.0:
+                    raise ValueError(f"gains.{f.name}={v!r}: must be > 0")
+
+    @property
+    def alpha2(self) -> float:
+        """α2 = 2α1/(1 + α1) of Theorem 11."""
+        return 2.0 * self.alpha1 / (1.0 + self.alpha1)
+
+    @property
+    def beta2(self) -> float:
+        """β2 = 2β1/(1 + β1) of Theorem 15."""
+        return 2.0 * self.beta1 / (1.0 + self.beta1)
+
+    def replace(self, **changes: Any) -> Gains:
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise TypeError(
+                f"unknown gain(s) {sorted(unknown)}; allowed: {[f.name for f in fields(self)]}"
+            )
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def attitude_array(self) -> np.ndarray:
+        """Packed attitude-loop gains for the compiled inner loop (see ``world``)."""
+        return np.array(
+            [
+                self.a_p,
+                self.a_d,
+                self.beta1,
+                self.beta2,
+                self.rho1,
+                self.rho2,
+                DERIVATIVE_SOURCES[self.derivative],
+                self.levant_lipschitz,
+                self.linear_bandwidth,
+                self.psi_d,
+                1.0 if self.attitude_observer else 0.0,
+            ]
+        )
+
+    def position_array(self) -> np.ndarray:
+        """Packed position-loop gains for the compiled expert (see ``control.expert``)."""
+        return np.array(
+            [
+                self.k_p,
+                self.k_d,
+                self.alpha1,
+                self.alpha2,
+                self.lambda1,
+                self.lambda2,
+                1.0 if self.position_observer else 0.0,
+            ]
+        )
+
+
+PAPER = Gains()
+DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none")
+PRESETS: dict[str, Gains] = {"paper": PAPER, "default": DEFAULT}
+
+
+def get_gains(gains: str | Gains) -> Gains:
+    """Resolve a preset name or pass a ``Gains`` through."""
+    if isinstance(gains, Gains):
+        return gains
+    if gains not in PRESETS:
+        raise ValueError(f"gains={gains!r} is not a preset; choose one of {sorted(PRESETS)}")
+    return PRESETS[gains]
+
+
+def observer_condition(k1: float, k2: float, bound: float) -> float | None:
+    """Smallest admissible k1 of (21)/(31) for rate bound ``bound``, or None if k2 <= bound.
+
+    (21): λ2 > M2 and λ1 > √(2/(λ2 − M2))·(λ2 + M2)(1 + h)/(1 − h) for some
+    h ∈ (0, 1); the infimum over h is at h → 0.
+    """
+    if k2 <= bound:
+        return None
+    return math.sqrt(2.0 / (k2 - bound)) * (k2 + bound)
+
+
+def check_observer_gains(
+    gains: Gains, *, position_rate_bound: float, attitude_rate_bound: float, warn: bool = True
+) -> list[str]:
+    """Check (21) and (31) against disturbance-rate bounds M2 and L2; report violations.
+
+    Returns the list of violated conditions (empty when both hold) and, with
+    ``warn``, emits a ``UserWarning`` for each.
+    """
+    problems = []
+    for name, (k1, k2, bound, n1, n2) in {
+        "(21) position observer": (
+            gains.lambda1,
+            gains.lambda2,
+            position_rate_bound,
+            "lambda1",
+            "lambda2",
+        ),
+        "(31) attitude observer": (gains.rho1, gains.rho2, attitude_rate_bound, "rho1", "rho2"),
+    }.items():
+        need = observer_condition(k1, k2, bound)
+        if need is None:
+            problems.append(f"{name}: {n2}={k2} must exceed the disturbance-rate bound {bound:.4g}")
+        elif k1 <= need:
+            problems.append(f"{name}: {n1}={k1} must exceed {need:.4g} for bound {bound:.4g}")
+    if warn:
+        for p in problems:
+            warnings.warn(f"observer gain condition violated: {p}", UserWarning, stacklevel=2)
+    return problems

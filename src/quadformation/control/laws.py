@@ -1,0 +1,141 @@
+"""Scalar control laws, observers and differentiators of the paper, compiled.
+
+Every function here is a pure map over scalars (one axis of one agent) so the
+same line of math serves the world kernel (inner attitude loop at the physics
+rate) and the expert policy (position loop at the control period). Each is
+discretised by one explicit Euler step of length ``h`` where it has state.
+
+Equation numbers are the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+# Derivative sources for the desired attitude's feed-forward in (32).
+DERIV_NONE = 0
+DERIV_LEVANT = 1
+DERIV_LINEAR = 2
+DERIVATIVE_SOURCES = {"none": DERIV_NONE, "levant": DERIV_LEVANT, "linear": DERIV_LINEAR}
+
+
+@njit(cache=True, inline="always")
+def sig(x: float, alpha: float) -> float:
+    """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0)."""
+    if x > 0.0:
+        return x**alpha
+    if x < 0.0:
+        return -((-x) ** alpha)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def sign(x: float) -> float:
+    """sign(x) with sign(0) = 0."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def observer_step(
+    xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float
+) -> tuple[float, float]:
+    """One Euler step of the finite-time disturbance observer (20) / (30).
+
+    For a channel ``ẋ = b·u + d`` with measured ``x`` (a velocity or an Euler rate)::
+
+        x̂' = b·u + d̂ + k1·sig^{1/2}(x − x̂)
+        d̂' = k2·sign(x − x̂)
+
+    ``(k1, k2)`` are ``(λ1, λ2)`` in (20) and ``(ρ1, ρ2)`` in (30).
+    Returns the updated ``(x̂, d̂)``.
+    """
+    e = x - xhat
+    return xhat + h * (bu + dhat + k1 * sig(e, 0.5)), dhat + h * k2 * sign(e)
+
+
+@njit(cache=True, inline="always")
+def thrust_and_attitude(
+    u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float
+) -> tuple[float, float, float]:
+    """(26): thrust and desired roll/pitch that realise the virtual control ``u``.
+
+    ``T_d = m°·‖(u_p, u_q, u_r + g)‖``, ``φ_d = asin(m°/T_d·(u_p sψ_d − u_q cψ_d))``,
+    ``θ_d = atan2(u_p cψ_d + u_q sψ_d, u_r + g)``. The paper prints arctan(·/(u_r+g));
+    atan2 is the same wherever that is valid and stays right when u_r + g ≤ 0
+    (NOTES.md). Returns ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives
+    zero thrust and level attitude.
+    """
+    w = u_r + g
+    norm = math.sqrt(u_p * u_p + u_q * u_q + w * w)
+    if norm == 0.0:
+        return 0.0, 0.0, 0.0
+    s, c = math.sin(psi_d), math.cos(psi_d)
+    ratio = (u_p * s - u_q * c) / norm
+    ratio = min(1.0, max(-1.0, ratio))  # rounding only: |ratio| <= 1 by construction
+    return mass_nom * norm, math.asin(ratio), math.atan2(u_p * c + u_q * s, w)
+
+
+@njit(cache=True, inline="always")
+def attitude_law(
+    ang_d: float,
+    rate_d: float,
+    acc_d: float,
+    ang: float,
+    rate: float,
+    dhat: float,
+    a_p: float,
+    a_d: float,
+    beta1: float,
+    beta2: float,
+) -> float:
+    """(32) for one axis, as the commanded angular acceleration ``l°/J°·τ``.
+
+    ``α = ang_d'' + a_p·sig^{β1}(ang_d − ang) + a_d·sig^{β2}(ang_d' − ang') − d̂'``;
+    the torque is ``τ = J°/l°·α`` (``J°/c°·α`` for yaw), applied by the caller.
+    """
+    return acc_d + a_p * sig(ang_d - ang, beta1) + a_d * sig(rate_d - rate, beta2) - dhat
+
+
+@njit(cache=True, inline="always")
+def levant_step(
+    z0: float, z1: float, z2: float, f: float, lipschitz: float, h: float
+) -> tuple[float, float, float]:
+    """One Euler step of Levant's second-order robust exact differentiator.
+
+    With ``L`` a bound on |f'''|::
+
+        v0 = −3·L^{1/3}·|z0 − f|^{2/3}·sign(z0 − f) + z1,   z0' = v0
+        v1 = −1.5·L^{1/2}·|z1 − v0|^{1/2}·sign(z1 − v0) + z2, z1' = v1
+        z2' = −1.1·L·sign(z2 − v1)
+
+    so that ``(z0, z1, z2) → (f, f', f'')`` in finite time (exactly, without noise,
+    in continuous time). Returns the new ``(z0, z1, z2)``.
+    """
+    v0 = -3.0 * lipschitz ** (1.0 / 3.0) * sig(z0 - f, 2.0 / 3.0) + z1
+    v1 = -1.5 * math.sqrt(lipschitz) * sig(z1 - v0, 0.5) + z2
+    v2 = -1.1 * lipschitz * sign(z2 - v1)
+    return z0 + h * v0, z1 + h * v1, z2 + h * v2
+
+
+@njit(cache=True, inline="always")
+def linear_step(
+    z0: float, z1: float, z2: float, f: float, omega: float, h: float
+) -> tuple[float, float, float]:
+    """One Euler step of a linear third-order tracking differentiator.
+
+    ``z0' = z1 + 3ω(f − z0)``, ``z1' = z2 + 3ω²(f − z0)``, ``z2' = ω³(f − z0)``:
+    error poles at ``s = −ω`` (triple), so ``(z1, z2)`` track ``(f', f'')`` with
+    a lag of about ``3/ω`` seconds. Returns the new ``(z0, z1, z2)``.
+    """
+    e = f - z0
+    return (
+        z0 + h * (z1 + 3.0 * omega * e),
+        z1 + h * (z2 + 3.0 * omega * omega * e),
+        z2 + h * (omega * omega * omega * e),
+    )

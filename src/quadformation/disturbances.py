@@ -1,0 +1,284 @@
+"""External disturbance models behind one interface, composed by name.
+
+A disturbance *channel* (position δ in m/s², or attitude d) is a sum of
+components. Every component reduces to one of four array forms the compiled
+physics evaluates at each integration stage::
+
+    d(t) = bias + Σ_k a_k·sin(ω_k·t + φ_k) + Σ_s [t ≥ t_s]·v_s
+
+where ``bias`` holds the constant parts plus the current value of the
+Ornstein-Uhlenbeck gust process (advanced once per control period by
+:func:`advance_gusts` with the env's generator). The true value at any time is
+therefore known and logged, so observers can be judged against it.
+
+Attitude disturbances carry an explicit unit (``ATTITUDE_UNITS``): an angular
+acceleration (rad/s², the reading under which the paper's figures are
+consistent) or a torque (N·m, divided by the true inertia). See NOTES.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ._types import FloatArray
+
+ATTITUDE_UNITS = ("angular_acceleration", "torque")
+
+
+def _vec3(value: Any, name: str) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == ():
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}={value!r}: expected a finite number or a list of 3 numbers")
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
+
+
+@dataclass(frozen=True)
+class Constant:
+    """Constant disturbance (e.g. steady wind as an acceleration, m/s²)."""
+
+    value: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Sinusoid:
+    """``amplitude·sin(frequency·t + phase)`` per axis; frequency in rad/s, phase in rad.
+
+    ``random_phase=True`` draws each phase uniformly in [0, 2π) per env and
+    agent at reset, from the env's generator.
+    """
+
+    amplitude: tuple[float, float, float]
+    frequency: tuple[float, float, float]
+    phase: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    random_phase: bool = False
+
+
+@dataclass(frozen=True)
+class Step:
+    """A step of ``value`` switched on at ``time`` (s)."""
+
+    time: float
+    value: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Gust:
+    """Ornstein-Uhlenbeck gusts: stationary std ``sigma`` per axis, correlation time ``tau`` (s).
+
+    Independent per env and agent; the initial value is drawn from the
+    stationary distribution at reset.
+    """
+
+    sigma: tuple[float, float, float]
+    tau: float
+
+
+Component = Constant | Sinusoid | Step | Gust
+
+# Table 1 of the paper. cos(x) is written as sin(x + π/2).
+_HALF_PI = 0.5 * math.pi
+PAPER_POSITION = Sinusoid(
+    amplitude=(0.002, 0.002, 0.003), frequency=(1.0, 2.0, 3.0), phase=(5.0, 3.0 + _HALF_PI, 2.0)
+)
+PAPER_ATTITUDE = Sinusoid(
+    amplitude=(0.8, 1.0, 0.5), frequency=(0.4, 0.3, 0.3), phase=(5.0, 3.0 + _HALF_PI, 2.0)
+)
+
+_ALLOWED = {
+    "paper": set(),
+    "none": set(),
+    "constant": {"value"},
+    "wind": {"value"},
+    "sinusoid": {"amplitude", "frequency", "phase", "random_phase"},
+    "step": {"time", "value"},
+    "gust": {"sigma", "tau"},
+}
+DISTURBANCE_TYPES = tuple(_ALLOWED)
+
+
+def make_component(spec: Mapping[str, Any], *, channel: str, where: str) -> tuple[Component, ...]:
+    """Build components from a ``{"type": ..., **params}`` mapping.
+
+    ``channel`` is ``"position"`` or ``"attitude"`` (``type = "paper"`` means that
+    channel's Table 1 entry). ``where`` names the config location for errors.
+    """
+    if not isinstance(spec, Mapping) or "type" not in spec:
+        raise ValueError(f"{where}: each disturbance needs a 'type' (one of {DISTURBANCE_TYPES})")
+    kind = spec["type"]
+    if kind not in _ALLOWED:
+        raise ValueError(f"{where}.type={kind!r} is not one of {DISTURBANCE_TYPES}")
+    extra = set(spec) - _ALLOWED[kind] - {"type"}
+    if extra:
+        raise ValueError(
+            f"{where}: unknown key(s) {sorted(extra)} for type {kind!r}; "
+            f"allowed: {sorted(_ALLOWED[kind])}"
+        )
+    if kind == "none":
+        return ()
+    if kind == "paper":
+        return (PAPER_POSITION if channel == "position" else PAPER_ATTITUDE,)
+    try:
+        if kind in ("constant", "wind"):
+            return (Constant(_vec3(spec["value"], f"{where}.value")),)
+        if kind == "sinusoid":
+            return (
+                Sinusoid(
+                    _vec3(spec["amplitude"], f"{where}.amplitude"),
+                    _vec3(spec["frequency"], f"{where}.frequency"),
+                    _vec3(spec.get("phase", 0.0), f"{where}.phase"),
+                    bool(spec.get("random_phase", False)),
+                ),
+            )
+        if kind == "step":
+            t = float(spec["time"])
+            if not math.isfinite(t) or t < 0:
+                raise ValueError(f"{where}.time={spec['time']!r}: expected a finite time >= 0 s")
+            return (Step(t, _vec3(spec["value"], f"{where}.value")),)
+        sigma = _vec3(spec["sigma"], f"{where}.sigma")
+        tau = float(spec["tau"])
+        if min(sigma) < 0 or not (tau > 0 and math.isfinite(tau)):
+            raise ValueError(f"{where}: gust needs sigma >= 0 and a finite tau > 0 s")
+        return (Gust(sigma, tau),)
+    except KeyError as exc:
+        raise ValueError(f"{where}: type {kind!r} needs key {exc.args[0]!r}") from None
+
+
+@dataclass(frozen=True)
+class Channel:
+    """A composed disturbance channel: the sum of its components."""
+
+    components: tuple[Component, ...] = ()
+
+    @property
+    def gusts(self) -> tuple[Gust, ...]:
+        return tuple(c for c in self.components if isinstance(c, Gust))
+
+    def compile(self, batch: int, n_agents: int, rng: np.random.Generator) -> ChannelArrays:
+        """Draw per-(env, agent) randomness and return the array form."""
+        sins = [c for c in self.components if isinstance(c, Sinusoid)]
+        steps = [c for c in self.components if isinstance(c, Step)]
+        const = np.zeros(3)
+        for c in self.components:
+            if isinstance(c, Constant):
+                const += c.value
+        sin = np.zeros((batch, n_agents, len(sins), 3, 3))
+        for k, s in enumerate(sins):
+            sin[:, :, k, 0] = s.amplitude
+            sin[:, :, k, 1] = s.frequency
+            if s.random_phase:
+                sin[:, :, k, 2] = rng.uniform(0.0, 2.0 * math.pi, size=(batch, n_agents, 3))
+            else:
+                sin[:, :, k, 2] = s.phase
+        stp = np.zeros((batch, n_agents, len(steps), 4))
+        for k, s in enumerate(steps):
+            stp[:, :, k, 0] = s.time
+            stp[:, :, k, 1:] = s.value
+        gust_sigma = np.array([g.sigma for g in self.gusts]).reshape(-1, 3)
+        gust_tau = np.array([g.tau for g in self.gusts])
+        gust_state = (
+            rng.standard_normal((len(gust_tau), batch, n_agents, 3)) * gust_sigma[:, None, None, :]
+        )
+        arrays = ChannelArrays(
+            constant=np.broadcast_to(const, (batch, n_agents, 3)).copy(),
+            bias=np.zeros((batch, n_agents, 3)),
+            sinusoids=sin,
+            steps=stp,
+            gust_sigma=gust_sigma,
+            gust_tau=gust_tau,
+            gust_state=gust_state,
+        )
+        arrays.refresh_bias()
+        return arrays
+
+
+@dataclass(eq=False)
+class ChannelArrays:
+    """Array form of a channel for a batch (mutable: the gust state evolves).
+
+    Fields: ``constant`` (B, n, 3); ``bias`` (B, n, 3) = constant + Σ gusts;
+    ``sinusoids`` (B, n, K, 3, 3) with [amplitude, ω, phase] rows; ``steps``
+    (B, n, S, 4) with [t_s, vx, vy, vz]; gust parameters (G, 3), (G,) and
+    state (G, B, n, 3).
+    """
+
+    constant: FloatArray
+    bias: FloatArray
+    sinusoids: FloatArray
+    steps: FloatArray
+    gust_sigma: FloatArray
+    gust_tau: FloatArray
+    gust_state: FloatArray
+
+    def refresh_bias(self) -> None:
+        np.copyto(self.bias, self.constant)
+        if self.gust_tau.size:
+            self.bias += self.gust_state.sum(axis=0)
+
+    def advance_gusts(self, dt: float, rng: np.random.Generator) -> None:
+        """Exact OU transition of every gust state over ``dt`` seconds."""
+        if not self.gust_tau.size:
+            return
+        decay = np.exp(-dt / self.gust_tau)[:, None, None, None]
+        spread = (self.gust_sigma * np.sqrt(1.0 - decay[:, :, 0, 0] ** 2))[:, None, None, :]
+        noise = rng.standard_normal(self.gust_state.shape)
+        self.gust_state *= decay
+        self.gust_state += spread * noise
+        self.refresh_bias()
+
+    def value(self, t: FloatArray) -> FloatArray:
+        """True channel value (B, n, 3) at times ``t`` (B,), evaluated in numpy for logging."""
+        out = np.array(self.bias)
+        _channel_batch(self.bias, self.sinusoids, self.steps, np.asarray(t, np.float64), out)
+        return out
+
+    def reset_rows(self, rows: np.ndarray, fresh: ChannelArrays) -> None:
+        """Overwrite env rows ``rows`` with a channel compiled for ``len(rows)`` envs."""
+        self.constant[rows] = fresh.constant
+        self.sinusoids[rows] = fresh.sinusoids
+        self.steps[rows] = fresh.steps
+        self.gust_state[:, rows] = fresh.gust_state
+        self.refresh_bias()
+
+
+@njit(cache=True, inline="always")
+def channel_value(
+    bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, b: int, i: int, k: int, t: float
+) -> float:
+    """Axis ``k`` of the channel for env ``b``, agent ``i`` at time ``t``."""
+    v = bias[b, i, k]
+    for s in range(sinusoids.shape[2]):
+        v += sinusoids[b, i, s, 0, k] * math.sin(
+            sinusoids[b, i, s, 1, k] * t + sinusoids[b, i, s, 2, k]
+        )
+    for s in range(steps.shape[2]):
+        if t >= steps[b, i, s, 0]:
+            v += steps[b, i, s, 1 + k]
+    return v
+
+
+@njit(cache=True)
+def _channel_batch(
+    bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, t: FloatArray, out: FloatArray
+) -> None:
+    for b in range(bias.shape[0]):
+        for i in range(bias.shape[1]):
+            for k in range(3):
+                out[b, i, k] = channel_value(bias, sinusoids, steps, b, i, k, t[b])
+
+
+def channel_from_specs(specs: Sequence[Mapping[str, Any]], *, channel: str, where: str) -> Channel:
+    """Compose a channel from a list of component specs (the scenario file form)."""
+    if isinstance(specs, Mapping) or isinstance(specs, str):
+        raise ValueError(f"{where}: expected a list of disturbance tables, got {specs!r}")
+    comps: list[Component] = []
+    for k, spec in enumerate(specs):
+        comps.extend(make_component(spec, channel=channel, where=f"{where}[{k}]"))
+    return Channel(tuple(comps))

@@ -1,0 +1,1 @@
+"""RL-facing adapters over the batched world: ParallelEnv, vector envs, wrappers."""

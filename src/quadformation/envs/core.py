@@ -1,0 +1,241 @@
+"""The batched task core shared by every adapter (ParallelEnv, vector envs, simulate).
+
+:class:`FormationCore` owns a :class:`~quadformation.world.WorldState` of ``B``
+envs, the generator, the observation builder and the action scaling, and
+implements reset/step over arrays (B, n, ...). Adapters only pack and unpack.
+
+Reward (per env, ``reward_mode="team"``, the same for every agent)::
+
+    r = −(w_f·E_f + w_c·E_c) − w_u·mean_i ‖a_i‖² − crash_penalty·[crash]
+
+``reward_mode="local"`` gives agent i
+``r_i = −(w_f·e_i + w_c·b_i·‖e_L,i‖) − w_u·‖a_i‖² − crash_penalty·[crash]``,
+with ``e_i = sqrt(Σ_{j ∈ N_i} ‖p_i − p_j − Δ_ij‖²)`` over its own in-edges and
+``e_L,i`` its leader-relative error (13): terms agent i can observe.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import world
+from .._types import Float32Array, FloatArray
+from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, check_actions
+from ..observation import Observer, ObsLayout
+from ..scenario import Scenario
+
+INNER_LOOPS = ("finite_time", "ideal")
+ACTION_MODES = ("acceleration", "thrust_torque")
+REWARD_MODES = ("team", "local")
+CRASH_REASONS = ("", "non_finite", "tilt", "out_of_bounds", "ground", "collision")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights (see the module docstring)."""
+
+    formation_weight: float = 1.0
+    centroid_weight: float = 1.0
+    effort_weight: float = 0.0
+    crash_penalty: float = 10.0
+    mode: str = "team"
+
+    def __post_init__(self) -> None:
+        if self.mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode={self.mode!r} is not one of {REWARD_MODES}")
+        for name in ("formation_weight", "centroid_weight", "effort_weight", "crash_penalty"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}={v!r}: expected a finite number >= 0")
+
+
+def world_mode(action_mode: str, inner_loop: str) -> str:
+    """The world's command mode for an env's action mode and inner loop."""
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode={action_mode!r} is not one of {ACTION_MODES}")
+    if inner_loop not in INNER_LOOPS:
+        raise ValueError(f"inner_loop={inner_loop!r} is not one of {INNER_LOOPS}")
+    if action_mode == "thrust_torque":
+        return "thrust_torque"
+    return "acceleration" if inner_loop == "finite_time" else "acceleration_ideal"
+
+
+class FormationCore:
+    """Batched formation task: B envs × n agents, arrays in and out."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        batch: int = 1,
+        *,
+        action_mode: str = "acceleration",
+        inner_loop: str = "finite_time",
+        acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
+        reward: RewardConfig | None = None,
+        absolute_observations: bool = False,
+        max_cycles: int | None = None,
+    ) -> None:
+        if not isinstance(batch, int) or batch < 1:
+            raise ValueError(f"num_envs={batch!r}: expected a whole number >= 1")
+        self.scenario = scenario
+        self.batch = batch
+        self.n_agents = scenario.n_agents
+        self.action_mode = action_mode
+        self.inner_loop = inner_loop
+        self.mode = world_mode(action_mode, inner_loop)
+        self.actions = ActionScale.for_scenario(scenario, self.mode, acceleration_scale)
+        self.reward_config = reward or RewardConfig()
+        if max_cycles is None:
+            max_cycles = scenario.time.max_cycles
+        if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
+            raise ValueError(f"max_cycles={max_cycles!r}: expected a whole number >= 1")
+        self.max_cycles = max_cycles
+        self.layout = ObsLayout(
+            scenario.topology.max_in_degree, self.actions.dim, bool(absolute_observations)
+        )
+        self.observer = Observer(scenario, self.layout)
+        self._gains = scenario.gains.attitude_array()
+        self._limits = world.limits_array(scenario)
+        self._has_gusts = bool(
+            scenario.position_disturbance.gusts or scenario.attitude_disturbance.gusts
+        )
+        self._edges = scenario.topology.edges()
+        self.np_random = np.random.default_rng()
+        self.state: world.WorldState | None = None
+        self.prev_action = np.zeros((batch, self.n_agents, self.actions.dim), dtype=np.float32)
+
+    # -- reset -------------------------------------------------------------------------------
+    def seed(self, seed: int | None) -> None:
+        self.np_random = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> Float32Array:
+        """Reset every env; a given seed re-seeds the generator first."""
+        if seed is not None:
+            self.seed(seed)
+        self.state = world.reset(self.scenario, self.np_random, self.batch)
+        self.prev_action[:] = 0.0
+        return self.observe()
+
+    def reset_rows(self, rows: np.ndarray) -> None:
+        """Reset the envs ``rows`` in place (auto-reset of vector envs)."""
+        world.reset_rows(self._require(), self.scenario, rows, self.np_random)
+        self.prev_action[rows] = 0.0
+
+    def observe(self) -> Float32Array:
+        s = self._require()
+        obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.np_random)
+        if not np.all(np.isfinite(obs)):
+            # A diverged plant: the env terminates it (reason "non_finite"); the
+            # observation keeps learners' buffers finite.
+            np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        return obs
+
+    def _require(self) -> world.WorldState:
+        if self.state is None:
+            raise RuntimeError("call reset() before step() or observe()")
+        return self.state
+
+    # -- step --------------------------------------------------------------------------------
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[Float32Array, FloatArray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """Apply normalised actions (B, n, A); returns obs, rewards (B, n), terminated (B,),
+        truncated (B,) and info arrays."""
+        s = self._require()
+        a = np.asarray(actions)
+        expected = (self.batch, self.n_agents, self.actions.dim)
+        if a.shape != expected:
+            raise ValueError(f"actions have shape {a.shape}; expected {expected}")
+        check_actions(a)
+        command = self.actions.to_physical(a)
+        world.step(
+            s,
+            self.scenario,
+            command,
+            mode=self.mode,
+            gains=self._gains,
+            limits=self._limits,
+            rng=self.np_random if self._has_gusts else None,
+        )
+        self.prev_action[:] = a
+        e_f, e_c = world.team_errors(s, self.scenario)
+        reason = self.crash_reason()
+        terminated = reason > 0
+        truncated = (s.steps >= self.max_cycles) & ~terminated
+        rewards = self.reward(e_f, e_c, a, terminated)
+        info = {
+            "formation_error": e_f,
+            "centroid_error": e_c,
+            "crash_reason": reason,
+            "saturated": s.saturated.copy(),
+        }
+        return self.observe(), rewards, terminated, truncated, info
+
+    def local_errors(self) -> tuple[FloatArray, FloatArray]:
+        """Per-agent in-edge formation error e_i and leader error b_i‖e_L,i‖, (B, n) each."""
+        s = self._require()
+        topo = self.scenario.topology
+        rel = s.x[..., 0:3] - self.scenario.offsets
+        d = rel[:, :, None, :] - rel[:, topo.neighbors, :]
+        sq = np.einsum("bikc,bikc->bik", d, d) * topo.mask
+        e_i = np.sqrt(sq.sum(axis=-1))
+        pd, _, _ = self.scenario.reference(s.t)
+        e_l = rel + self.scenario.offsets.mean(axis=0) - pd[:, None, :]
+        lead = (topo.leader > 0) * np.linalg.norm(e_l, axis=-1)
+        return e_i, lead
+
+    def reward(
+        self, e_f: FloatArray, e_c: FloatArray, actions: np.ndarray, terminated: np.ndarray
+    ) -> FloatArray:
+        rc = self.reward_config
+        effort = np.einsum("bia,bia->bi", actions, actions, dtype=np.float64)
+        crash = rc.crash_penalty * terminated
+        if rc.mode == "team":
+            r = -(rc.formation_weight * e_f + rc.centroid_weight * e_c) - crash
+            r = r - rc.effort_weight * effort.mean(axis=1)
+            return np.repeat(r[:, None], self.n_agents, axis=1)
+        e_i, lead = self.local_errors()
+        r = -(rc.formation_weight * e_i + rc.centroid_weight * lead) - rc.effort_weight * effort
+        return r - crash[:, None]
+
+    def crash_reason(self) -> np.ndarray:
+        """Index into ``CRASH_REASONS`` per env (0: no crash)."""
+        s = self._require()
+        term = self.scenario.termination
+        x = s.x
+        reason = np.zeros(self.batch, dtype=np.int64)
+        finite = np.isfinite(x).all(axis=(1, 2))
+        reason[~finite] = 1
+        ok = finite.copy()
+        tilt = world.tilt(s).max(axis=1)
+        hit = ok & (tilt > np.deg2rad(term.tilt_limit_deg))
+        reason[hit] = 2
+        ok &= ~hit
+        pd, _, _ = self.scenario.reference(s.t)
+        dist = np.linalg.norm(x[..., 0:3] - pd[:, None, :], axis=-1).max(axis=1)
+        hit = ok & (dist > term.bound_radius)
+        reason[hit] = 3
+        ok &= ~hit
+        if term.ground_height is not None:
+            hit = ok & (x[..., 2].min(axis=1) < term.ground_height)
+            reason[hit] = 4
+            ok &= ~hit
+        if term.collision_radius is not None and self.n_agents > 1:
+            # O(n²) in the number of agents: only computed when enabled.
+            p = x[..., 0:3]
+            gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+            gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
+            hit = ok & (gap.min(axis=(1, 2)) < term.collision_radius)
+            reason[hit] = 5
+        return reason
+
+    def global_state(self) -> Float32Array:
+        """(B, 12n + 6) float32: every agent's [p, v, Φ, Φ̇], then χ_d and χ̇_d."""
+        s = self._require()
+        pd, vd, _ = self.scenario.reference(s.t)
+        flat = s.x.reshape(self.batch, -1)
+        out = np.concatenate([flat, pd, vd], axis=1).astype(np.float32)
+        np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        return out

@@ -1,0 +1,307 @@
+"""Leader reference trajectories ``chi_d(t)`` with analytic derivatives.
+
+Every reference is a frozen dataclass whose :meth:`Reference.evaluate` (also
+available as ``ref(t)``) maps times ``t`` in seconds, of any array shape ``S``
+(a Python float gives ``S = ()``), to
+
+* position ``(S + (3,))`` in m,
+* velocity ``(S + (3,))`` in m/s,
+* acceleration ``(S + (3,))`` in m/s^2,
+
+all float64 in the world frame with z up.  Derivatives are analytic, not
+finite differences, because the controller feeds them forward.
+3-vector parameters (``center``, ``point``, ...) are stored as tuples of
+floats so instances stay hashable and immutable.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "REFERENCES",
+    "Callable",
+    "Circle",
+    "FigureEight",
+    "Helix",
+    "Hover",
+    "Line",
+    "Reference",
+    "make",
+]
+
+Vec3 = tuple[float, float, float]
+Triple = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _times(t: np.ndarray | float, who: str) -> np.ndarray:
+    arr = np.asarray(t)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{who}: t must be real seconds, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{who}: t contains non-finite values; allowed finite seconds")
+    return arr
+
+
+def _vec3(obj: object, field: str) -> None:
+    """Validate ``obj.field`` as a finite real 3-vector and store it as a float tuple."""
+    who = type(obj).__name__
+    value = np.asarray(getattr(obj, field))
+    if value.dtype.kind not in "iuf" or value.shape != (3,):
+        raise ValueError(
+            f"{who}: {field} = {getattr(obj, field)!r}; allowed a real 3-vector of length 3"
+        )
+    if not np.isfinite(value).all():
+        raise ValueError(f"{who}: {field} = {value.tolist()}; allowed finite values")
+    object.__setattr__(obj, field, tuple(float(v) for v in value))
+
+
+def _scalar(obj: object, field: str, *, positive: bool = False) -> None:
+    """Validate ``obj.field`` as a finite real (optionally > 0) and store it as a float."""
+    who = type(obj).__name__
+    value = getattr(obj, field)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{who}: {field} must be a real number, got {type(value).__name__}")
+    if not math.isfinite(value) or (positive and value <= 0):
+        allowed = "finite and > 0" if positive else "finite"
+        raise ValueError(f"{who}: {field} = {value}; allowed {allowed}")
+    object.__setattr__(obj, field, float(value))
+
+
+def _const(vec: Vec3, shape: tuple[int, ...]) -> np.ndarray:
+    return np.broadcast_to(np.asarray(vec, dtype=np.float64), (*shape, 3)).copy()
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Base class: subclasses implement :meth:`evaluate`."""
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        raise NotImplementedError(f"{type(self).__name__} does not implement evaluate()")
+
+    def __call__(self, t: np.ndarray | float) -> Triple:
+        """Same as :meth:`evaluate`."""
+        return self.evaluate(t)
+
+
+@dataclass(frozen=True)
+class Helix(Reference):
+    """The paper's eq. (37): ``(r sin(w t), r cos(w t), v_z t) + center``.
+
+    Note x uses sin and y uses cos, so the helix starts at ``(0, r, 0)``.
+
+    Attributes:
+        radius: m, > 0.  omega: rad/s, finite.  climb_rate: m/s, finite.
+        center: m, 3-vector.
+    """
+
+    radius: float = 5.0
+    omega: float = 0.2
+    climb_rate: float = 0.5
+    center: Vec3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _scalar(self, "radius", positive=True)
+        _scalar(self, "omega")
+        _scalar(self, "climb_rate")
+        _vec3(self, "center")
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        t = _times(t, "Helix")
+        r, w, vz = self.radius, self.omega, self.climb_rate
+        s, c = np.sin(w * t), np.cos(w * t)
+        zero = np.zeros_like(t)
+        pos = np.stack([r * s, r * c, vz * t], axis=-1) + np.asarray(self.center)
+        vel = np.stack([r * w * c, -r * w * s, np.full_like(t, vz)], axis=-1)
+        acc = np.stack([-r * w * w * s, -r * w * w * c, zero], axis=-1)
+        return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class Hover(Reference):
+    """Fixed point ``point`` (m); zero velocity and acceleration."""
+
+    point: Vec3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _vec3(self, "point")
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        t = _times(t, "Hover")
+        zeros = np.zeros((*t.shape, 3))
+        return _const(self.point, t.shape), zeros, zeros.copy()
+
+
+@dataclass(frozen=True)
+class Circle(Reference):
+    """Horizontal circle ``(cx + r cos(w t), cy + r sin(w t), cz)``; altitude is ``center[2]``.
+
+    Attributes:
+        radius: m, > 0.  omega: rad/s, finite.  center: m, 3-vector.
+    """
+
+    radius: float
+    omega: float
+    center: Vec3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _scalar(self, "radius", positive=True)
+        _scalar(self, "omega")
+        _vec3(self, "center")
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        t = _times(t, "Circle")
+        r, w = self.radius, self.omega
+        c, s = np.cos(w * t), np.sin(w * t)
+        zero = np.zeros_like(t)
+        pos = np.stack([r * c, r * s, zero], axis=-1) + np.asarray(self.center)
+        vel = np.stack([-r * w * s, r * w * c, zero], axis=-1)
+        acc = np.stack([-r * w * w * c, -r * w * w * s, zero], axis=-1)
+        return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class FigureEight(Reference):
+    """Lissajous figure eight ``(cx + A sin(w t), cy + (A/2) sin(2 w t), cz)``.
+
+    Attributes:
+        amplitude: m, > 0.  omega: rad/s, finite.  center: m, 3-vector.
+    """
+
+    amplitude: float = 2.0
+    omega: float = 0.3
+    center: Vec3 = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _scalar(self, "amplitude", positive=True)
+        _scalar(self, "omega")
+        _vec3(self, "center")
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        t = _times(t, "FigureEight")
+        a, w = self.amplitude, self.omega
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        zero = np.zeros_like(t)
+        pos = np.stack([a * s1, 0.5 * a * s2, zero], axis=-1) + np.asarray(self.center)
+        vel = np.stack([a * w * c1, a * w * c2, zero], axis=-1)
+        acc = np.stack([-a * w * w * s1, -2.0 * a * w * w * s2, zero], axis=-1)
+        return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class Line(Reference):
+    """Constant-velocity straight line ``start + velocity * t``.
+
+    Attributes:
+        start: m, 3-vector.  velocity: m/s, 3-vector.
+    """
+
+    start: Vec3 = (0.0, 0.0, 0.0)
+    velocity: Vec3 = (1.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _vec3(self, "start")
+        _vec3(self, "velocity")
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        t = _times(t, "Line")
+        v = np.asarray(self.velocity)
+        pos = np.asarray(self.start) + t[..., None] * v
+        return pos, _const(self.velocity, t.shape), np.zeros((*t.shape, 3))
+
+
+@dataclass(frozen=True)
+class Callable(Reference):
+    """User trajectory: ``fn(t)`` returns the ``(pos, vel, acc)`` triple.
+
+    ``fn`` receives a float64 ndarray ``t`` of any shape ``S`` (0-d for a
+    scalar time) and must return three arrays of shape ``S + (3,)``.  It is
+    probed at construction with ``np.zeros(2)`` and a 0-d array, and the
+    shapes are re-checked on every call (cheap, and user code may treat some
+    shapes differently).
+    """
+
+    fn: collections.abc.Callable[[np.ndarray], Triple]
+
+    def __post_init__(self) -> None:
+        if not callable(self.fn):
+            raise TypeError(f"Callable: fn must be callable, got {type(self.fn).__name__}")
+        for probe in (np.zeros(2), np.zeros(())):
+            out = self._checked(probe)
+            for label, arr in zip(("position", "velocity", "acceleration"), out, strict=True):
+                if not np.isfinite(arr).all():
+                    raise ValueError(
+                        f"Callable: fn(t) returned a non-finite {label} for the probe "
+                        f"t of shape {probe.shape}"
+                    )
+
+    def _checked(self, t: np.ndarray) -> Triple:
+        out = self.fn(t)
+        if not isinstance(out, tuple) or len(out) != 3:
+            raise TypeError(
+                "Callable: fn(t) must return a (position, velocity, acceleration) tuple, "
+                f"got {type(out).__name__}"
+                + (f" of length {len(out)}" if isinstance(out, tuple) else "")
+            )
+        expected = (*t.shape, 3)
+        result = []
+        for label, value in zip(("position", "velocity", "acceleration"), out, strict=True):
+            arr = np.asarray(value)
+            if arr.dtype.kind not in "iuf":
+                raise TypeError(f"Callable: fn(t) {label} has dtype {arr.dtype}; expected real")
+            if arr.shape != expected:
+                raise ValueError(
+                    f"Callable: fn(t) returned {label} of shape {arr.shape} for t of shape "
+                    f"{t.shape}; expected {expected}"
+                )
+            result.append(arr.astype(np.float64))
+        return result[0], result[1], result[2]
+
+    def evaluate(self, t: np.ndarray | float) -> Triple:
+        """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
+        return self._checked(_times(t, "Callable"))
+
+
+_CLASSES: dict[str, type[Reference]] = {
+    "helix": Helix,
+    "hover": Hover,
+    "circle": Circle,
+    "figure_eight": FigureEight,
+    "line": Line,
+}
+
+REFERENCES: tuple[str, ...] = tuple(_CLASSES)
+
+
+def make(name: str, **kwargs: Any) -> Reference:
+    """Build the named reference with its dataclass fields as keyword arguments.
+
+    Raises:
+        ValueError: unknown ``name`` (lists :data:`REFERENCES`) or bad parameters.
+        TypeError: unknown keyword arguments (names them and the allowed ones).
+    """
+    if name not in _CLASSES:
+        raise ValueError(f"make: unknown reference {name!r}; allowed {list(REFERENCES)}")
+    cls = _CLASSES[name]
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise TypeError(
+            f"make: reference {name!r} got unknown keyword arguments {unknown}; allowed {allowed}"
+        )
+    return cls(**kwargs)

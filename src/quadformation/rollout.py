@@ -1,0 +1,282 @@
+"""``simulate``: run a policy on a scenario and log everything (the reproduction API)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from ._types import FloatArray
+from .control.expert import ExpertCore
+from .control.gains import Gains, get_gains
+from .envs.core import FormationCore
+from .scenario import Scenario, load_scenario
+
+PLANTS = {"coupled": "finite_time", "ideal": "ideal"}
+
+
+@dataclass(eq=False)
+class Rollout:
+    """A logged run, sampled once per control period (T samples including t = 0).
+
+    Attributes (n agents):
+        t: (T,) s.  positions, velocities, attitudes, rates: (T, n, 3).
+        thrust: (T, n) N applied in the period that starts at t (last sample: repeat).
+        torque: (T, n, 3) τ likewise.  peak_thrust_per_step, peak_torque_per_step: (T, n).
+        reference: (T, 3) χ_d.  formation_error, centroid_error: (T,) m.
+        delta_true: (T, n, 3) lumped position disturbance the observer (20) estimates.
+        delta_hat: (T, n, 3) its estimate.  dprime_true, dprime_hat: (T, n, 3) for (30).
+        crashed: crash reason or "" ; diverged: see ``metrics``.
+    """
+
+    scenario: Scenario
+    config: dict[str, Any]
+    t: FloatArray
+    positions: FloatArray
+    velocities: FloatArray
+    attitudes: FloatArray
+    rates: FloatArray
+    thrust: FloatArray
+    torque: FloatArray
+    peak_thrust_per_step: FloatArray
+    peak_torque_per_step: FloatArray
+    reference: FloatArray
+    formation_error: FloatArray
+    centroid_error: FloatArray
+    delta_true: FloatArray
+    delta_hat: FloatArray
+    dprime_true: FloatArray
+    dprime_hat: FloatArray
+    crashed: str = ""
+    saturated_fraction: float = 0.0
+    clipped_fraction: float = 0.0
+    _metrics: dict[str, Any] | None = field(default=None, repr=False)
+
+    def metrics(self, window: float = 10.0) -> dict[str, Any]:
+        """The reproduction's metrics (units: s, m, N, deg); ``window`` is the final window."""
+        t = self.t
+        err = np.maximum(self.formation_error, self.centroid_error)
+        fin = metrics.final_window(t, window)
+        finite = bool(np.all(np.isfinite(self.positions)))
+        steady = metrics.rms(err, fin) if finite else float("inf")
+        tilt = np.degrees(
+            np.arccos(
+                np.clip(np.cos(self.attitudes[..., 0]) * np.cos(self.attitudes[..., 1]), -1, 1)
+            )
+        )
+        out = {
+            "convergence_time_5cm": metrics.convergence_time(t, err, 0.05) if finite else None,
+            "convergence_time_1cm": metrics.convergence_time(t, err, 0.01) if finite else None,
+            "formation_error_rms_final": metrics.rms(self.formation_error, fin),
+            "centroid_error_rms_final": metrics.rms(self.centroid_error, fin),
+            "observer_error_rms_position": metrics.rms(self.delta_hat - self.delta_true, fin),
+            "observer_error_rms_attitude": metrics.rms(self.dprime_hat - self.dprime_true, fin),
+            "peak_thrust": float(np.nanmax(self.peak_thrust_per_step)),
+            "peak_tilt_deg": float(np.nanmax(tilt)),
+            "peak_torque": float(np.nanmax(self.peak_torque_per_step)),
+            "min_separation": metrics.min_separation(self.positions),
+            "crashed": self.crashed,
+            "saturated_fraction": self.saturated_fraction,
+            "diverged": bool(
+                (not finite) or self.crashed != "" or not steady < metrics.DIVERGENCE_ERROR
+            ),
+            "duration": float(t[-1]),
+        }
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in out.items()
+        }
+
+
+def _nominal(scenario: Scenario) -> np.ndarray:
+    v = scenario.vehicle
+    return np.array([v.mass, v.gravity, *v.inertia, v.arm_length, v.moment_factor])
+
+
+def make_expert(core: FormationCore, gains: Gains | None = None) -> ExpertCore:
+    """The expert for a core's scenario, action mode and scaling."""
+    g = gains or core.scenario.gains
+    return ExpertCore(
+        g,
+        mode=core.mode,
+        layout=core.layout,
+        nominal=_nominal(core.scenario),
+        control_period=core.scenario.time.control_period,
+        offset=core.actions.offset,
+        scale=core.actions.scale,
+    )
+
+
+def simulate(
+    scenario: str | Path | Scenario = "paper",
+    policy: str | Callable[[np.ndarray], np.ndarray] = "expert",
+    *,
+    plant: str = "coupled",
+    gains: str | Gains | None = None,
+    derivative: str | None = None,
+    action_mode: str = "acceleration",
+    control_period: float | None = None,
+    physics_step: float | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Rollout:
+    """Run ``policy`` on ``scenario`` and log the rollout.
+
+    Args:
+        scenario: a preset or file name, a path, or a ``Scenario``.
+        policy: ``"expert"`` (the paper's controller from local observations) or a
+            callable mapping observations (n, obs_dim) float32 to actions (n, A).
+        plant: ``"coupled"`` (the attitude loop in the loop) or ``"ideal"`` (the
+            commanded thrust vector is realised exactly).
+        gains: ``"default"``, ``"paper"`` or a ``Gains``; default: the scenario's.
+        derivative: override of the Φ_d derivative source ("none", "levant", "linear").
+        action_mode: ``"acceleration"`` (the world runs the attitude loop at the
+            physics rate) or ``"thrust_torque"`` (the expert runs both loops at the
+            control period).
+        control_period, physics_step, duration: overrides of the scenario's time
+            settings (s).
+        seed: seed of the scenario's randomisation.
+        progress: called with the number of steps done, for progress bars.
+    """
+    if plant not in PLANTS:
+        raise ValueError(f"plant={plant!r} is not one of {sorted(PLANTS)}")
+    sc = load_scenario(scenario) if not isinstance(scenario, Scenario) else scenario
+    time = {
+        k: v
+        for k, v in (
+            ("control_period", control_period),
+            ("physics_step", physics_step),
+            ("duration", duration),
+        )
+        if v is not None
+    }
+    g = get_gains(gains) if gains is not None else sc.gains
+    if derivative is not None:
+        g = g.replace(derivative=derivative)
+    ctrl = {"gains": "default", **g.as_dict()}
+    sc = sc.replace(time=time, controller=ctrl)
+    core = FormationCore(sc, 1, action_mode=action_mode, inner_loop=PLANTS[plant])
+    n = sc.n_agents
+    if policy == "expert":
+        expert = make_expert(core)
+
+        def act(o: np.ndarray) -> np.ndarray:
+            return expert(o)
+
+    elif callable(policy):
+        expert = None
+        act = policy  # type: ignore[assignment]
+    else:
+        raise ValueError(f"policy={policy!r}: expected 'expert' or a callable")
+    steps = core.max_cycles
+    T = steps + 1
+    log = {
+        k: np.full((T, n, 3), np.nan)
+        for k in (
+            "positions",
+            "velocities",
+            "attitudes",
+            "rates",
+            "torque",
+            "delta_true",
+            "delta_hat",
+            "dprime_true",
+            "dprime_hat",
+        )
+    }
+    thrust = np.full((T, n), np.nan)
+    peak_t = np.full((T, n), np.nan)
+    peak_tau = np.full((T, n), np.nan)
+    t = np.arange(T) * sc.time.control_period
+    e_f = np.full(T, np.nan)
+    e_c = np.full(T, np.nan)
+    obs = core.reset(seed=seed)
+    s = core.state
+    assert s is not None
+    crashed = ""
+    sat = 0
+    clipped = 0
+    for k in range(T):
+        log["positions"][k] = s.x[0, :, 0:3]
+        log["velocities"][k] = s.x[0, :, 3:6]
+        log["attitudes"][k] = s.x[0, :, 6:9]
+        log["rates"][k] = s.x[0, :, 9:12]
+        ef, ec = _errors(core)
+        e_f[k], e_c[k] = ef, ec
+        if k == steps:
+            break
+        action = np.asarray(act(obs.reshape(n, -1)), dtype=np.float32).reshape(1, n, -1)
+        if expert is not None:
+            clipped += int(expert.clipped.sum())
+        obs, _, term, _, info = core.step(action)
+        sat += int(info["saturated"].sum())
+        thrust[k] = s.applied[0, :, 0]
+        log["torque"][k] = s.applied[0, :, 1:4]
+        peak_t[k] = s.peak[0, :, 0]
+        peak_tau[k] = s.peak[0, :, 1]
+        # Disturbances and estimates at the end of the period (sample k + 1).
+        log["delta_true"][k + 1] = s.lumped_position[0]
+        log["dprime_true"][k + 1] = s.lumped_attitude[0]
+        if expert is not None:
+            # the expert's estimate of δ at k+1 is formed at its next call; take
+            # the observer's state after this period's update for the same time.
+            log["delta_hat"][k + 1] = expert._state[:, 3:6]
+            if core.mode == "thrust_torque":
+                log["dprime_hat"][k + 1] = expert._state[:, 12:15]
+        if core.mode != "thrust_torque":
+            log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
+        if term[0]:
+            crashed = _reason(info["crash_reason"][0])
+            T = k + 2
+            break
+    cut = slice(0, T)
+    return Rollout(
+        scenario=sc,
+        config={
+            "plant": plant,
+            "gains": g.as_dict(),
+            "action_mode": action_mode,
+            "control_period": sc.time.control_period,
+            "physics_step": sc.time.physics_step,
+            "duration": sc.time.duration,
+            "seed": seed,
+        },
+        t=t[cut],
+        positions=log["positions"][cut],
+        velocities=log["velocities"][cut],
+        attitudes=log["attitudes"][cut],
+        rates=log["rates"][cut],
+        thrust=thrust[cut],
+        torque=log["torque"][cut],
+        peak_thrust_per_step=peak_t[cut],
+        peak_torque_per_step=peak_tau[cut],
+        reference=sc.reference(t[cut])[0],
+        formation_error=e_f[cut],
+        centroid_error=e_c[cut],
+        delta_true=log["delta_true"][cut],
+        delta_hat=log["delta_hat"][cut],
+        dprime_true=log["dprime_true"][cut],
+        dprime_hat=log["dprime_hat"][cut],
+        crashed=crashed,
+        saturated_fraction=sat / max(1, n * (T - 1)),
+        clipped_fraction=clipped / max(1, n * (T - 1)),
+    )
+
+
+def _errors(core: FormationCore) -> tuple[float, float]:
+    from .world import team_errors
+
+    e_f, e_c = team_errors(core.state, core.scenario)  # type: ignore[arg-type]
+    return float(e_f[0]), float(e_c[0])
+
+
+def _reason(code: int) -> str:
+    from .envs.core import CRASH_REASONS
+
+    return CRASH_REASONS[int(code)]
