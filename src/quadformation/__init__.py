@@ -1,6 +1,56 @@
-"""quadformation: multi-agent quadrotor formation flight for reinforcement learning."""
+"""quadformation: multi-agent quadrotor formation flight for reinforcement learning.
 
+Importing the package registers ``quadformation/Formation-v0`` with PettingZoo
+(parallel and AEC) and Gymnasium (single-agent joint view and vector env).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .control.gains import Gains
+from .policies import ExpertPolicy, make_policy
+from .registration import FORMATION_V0, register_envs
+from .rollout import Rollout, simulate
 from .scenario import Scenario, list_scenarios, load_scenario
 
-__all__ = ["Scenario", "list_scenarios", "load_scenario"]
 __version__ = "0.1.0"
+
+
+def make_vec_core(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:
+    """The batched array core (``envs.core.FormationCore``) with the env's arguments."""
+    from .envs.vector import make_core
+
+    return make_core(scenario, num_envs, **env_kwargs)
+
+
+def make_sb3_vec_env(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:
+    """A stable-baselines3 VecEnv of ``num_envs`` envs, every agent one row.
+
+    Needs the ``rl`` extra (stable-baselines3). Keyword arguments are those of
+    ``formation_v0.parallel_env`` (action_mode, reward weights, scenario sections…).
+    """
+    try:
+        from .envs.sb3 import FormationSB3VecEnv
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError(
+            "make_sb3_vec_env needs stable-baselines3: pip install 'quadformation[rl]'"
+        ) from exc
+    return FormationSB3VecEnv(make_vec_core(scenario, num_envs, **env_kwargs))
+
+
+register_envs()
+
+__all__ = [
+    "FORMATION_V0",
+    "ExpertPolicy",
+    "Gains",
+    "Rollout",
+    "Scenario",
+    "list_scenarios",
+    "load_scenario",
+    "make_policy",
+    "make_sb3_vec_env",
+    "make_vec_core",
+    "simulate",
+]

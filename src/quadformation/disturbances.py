@@ -161,8 +161,9 @@ class Channel:
     def gusts(self) -> tuple[Gust, ...]:
         return tuple(c for c in self.components if isinstance(c, Gust))
 
-    def compile(self, batch: int, n_agents: int, rng: np.random.Generator) -> ChannelArrays:
-        """Draw per-(env, agent) randomness and return the array form."""
+    def compile(self, n_agents: int, rngs: Sequence[np.random.Generator]) -> ChannelArrays:
+        """Array form for ``len(rngs)`` envs; env b draws its randomness from ``rngs[b]``."""
+        batch = len(rngs)
         sins = [c for c in self.components if isinstance(c, Sinusoid)]
         steps = [c for c in self.components if isinstance(c, Step)]
         const = np.zeros(3)
@@ -173,19 +174,21 @@ class Channel:
         for k, s in enumerate(sins):
             sin[:, :, k, 0] = s.amplitude
             sin[:, :, k, 1] = s.frequency
+            sin[:, :, k, 2] = s.phase
             if s.random_phase:
-                sin[:, :, k, 2] = rng.uniform(0.0, 2.0 * math.pi, size=(batch, n_agents, 3))
-            else:
-                sin[:, :, k, 2] = s.phase
+                for b, rng in enumerate(rngs):
+                    sin[b, :, k, 2] = rng.uniform(0.0, 2.0 * math.pi, size=(n_agents, 3))
         stp = np.zeros((batch, n_agents, len(steps), 4))
         for k, s in enumerate(steps):
             stp[:, :, k, 0] = s.time
             stp[:, :, k, 1:] = s.value
         gust_sigma = np.array([g.sigma for g in self.gusts]).reshape(-1, 3)
         gust_tau = np.array([g.tau for g in self.gusts])
-        gust_state = (
-            rng.standard_normal((len(gust_tau), batch, n_agents, 3)) * gust_sigma[:, None, None, :]
-        )
+        gust_state = np.zeros((len(gust_tau), batch, n_agents, 3))
+        if len(gust_tau):
+            for b, rng in enumerate(rngs):
+                gust_state[:, b] = rng.standard_normal((len(gust_tau), n_agents, 3))
+            gust_state *= gust_sigma[:, None, None, :]
         arrays = ChannelArrays(
             constant=np.broadcast_to(const, (batch, n_agents, 3)).copy(),
             bias=np.zeros((batch, n_agents, 3)),
@@ -222,13 +225,14 @@ class ChannelArrays:
         if self.gust_tau.size:
             self.bias += self.gust_state.sum(axis=0)
 
-    def advance_gusts(self, dt: float, rng: np.random.Generator) -> None:
-        """Exact OU transition of every gust state over ``dt`` seconds."""
+    def advance_gusts(self, dt: float, rngs: Sequence[np.random.Generator]) -> None:
+        """Exact OU transition of every gust state over ``dt`` s; env b draws from ``rngs[b]``."""
         if not self.gust_tau.size:
             return
         decay = np.exp(-dt / self.gust_tau)[:, None, None, None]
         spread = (self.gust_sigma * np.sqrt(1.0 - decay[:, :, 0, 0] ** 2))[:, None, None, :]
-        noise = rng.standard_normal(self.gust_state.shape)
+        g, _, n, _ = self.gust_state.shape
+        noise = np.stack([rng.standard_normal((g, n, 3)) for rng in rngs], axis=1)
         self.gust_state *= decay
         self.gust_state += spread * noise
         self.refresh_bias()

@@ -23,6 +23,7 @@ errors, attitude std on angles, rate std on rates.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -192,7 +193,7 @@ class Observer:
         t: FloatArray,
         u_real: FloatArray,
         prev_action: Float32Array,
-        rng: np.random.Generator | None = None,
+        rngs: Sequence[np.random.Generator] | None = None,
     ) -> Float32Array:
         """Observations (B, n, size) float32 for plant state ``x`` at times ``t``."""
         pd, vd, ad = self._reference(t)
@@ -214,7 +215,8 @@ class Observer:
             out,
         )
         if self._noise is not None:
-            if rng is None:
-                raise ValueError("this scenario has sensor noise: pass the env's generator")
-            out += (self._noise * rng.standard_normal(out.shape)).astype(np.float32)
+            if rngs is None:
+                raise ValueError("this scenario has sensor noise: pass the envs' generators")
+            draws = np.stack([rng.standard_normal(out.shape[1:]) for rng in rngs])
+            out += (self._noise * draws).astype(np.float32)
         return out

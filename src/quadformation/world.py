@@ -20,6 +20,7 @@ the single implementation of each equation in ``dynamics`` and
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,54 +105,70 @@ class WorldState:
         return self.x.shape[1]
 
 
-def _draw_params(scenario: Scenario, batch: int, rng: np.random.Generator) -> FloatArray:
+def _draw_params(scenario: Scenario, rngs: Sequence[np.random.Generator]) -> FloatArray:
     v = scenario.vehicle
     n = scenario.n_agents
+    batch = len(rngs)
     prm = np.empty((batch, n, N_PARAMS))
 
     def rel(rng_range: tuple[float, float], shape: tuple[int, ...]) -> FloatArray:
         lo, hi = rng_range
         if lo == hi:
-            return np.full(shape, 1.0 + lo)
-        return 1.0 + rng.uniform(lo, hi, size=shape)
+            return np.full((batch, *shape), 1.0 + lo)
+        return 1.0 + np.stack([rng.uniform(lo, hi, size=shape) for rng in rngs])
 
     prm[..., P_MASS_NOM] = v.mass
     prm[..., P_J_NOM : P_J_NOM + 3] = v.inertia
     prm[..., P_ARM_NOM] = v.arm_length
     prm[..., P_MOMENT_NOM] = v.moment_factor
-    prm[..., P_MASS] = v.mass * (1.0 + v.mass_error) * rel(v.randomize_mass, (batch, n))
+    prm[..., P_MASS] = v.mass * (1.0 + v.mass_error) * rel(v.randomize_mass, (n,))
     true_j = np.asarray(v.inertia) + np.asarray(v.inertia_error)
-    prm[..., P_J : P_J + 3] = true_j * rel(v.randomize_inertia, (batch, n, 1))
-    prm[..., P_ARM] = v.arm_length * rel(v.randomize_arm_length, (batch, n))
-    prm[..., P_MOMENT] = v.moment_factor * rel(v.randomize_moment_factor, (batch, n))
+    prm[..., P_J : P_J + 3] = true_j * rel(v.randomize_inertia, (n, 1))
+    prm[..., P_ARM] = v.arm_length * rel(v.randomize_arm_length, (n,))
+    prm[..., P_MOMENT] = v.moment_factor * rel(v.randomize_moment_factor, (n,))
     return prm
 
 
-def _initial_state(scenario: Scenario, batch: int, rng: np.random.Generator) -> FloatArray:
+def _initial_state(scenario: Scenario, rngs: Sequence[np.random.Generator]) -> FloatArray:
     n = scenario.n_agents
-    x = np.zeros((batch, n, STATE_DIM))
+    x = np.zeros((len(rngs), n, STATE_DIM))
     ini = scenario.initial
     if ini.positions is not None:
         x[..., 0:3] = np.asarray(ini.positions)
     else:
         lo, hi = (np.asarray(r) for r in ini.region)  # type: ignore[union-attr]
-        x[..., 0:3] = rng.uniform(lo, hi, size=(batch, n, 3))
+        for b, rng in enumerate(rngs):
+            x[b, :, 0:3] = rng.uniform(lo, hi, size=(n, 3))
     if ini.attitudes is not None:
         x[..., 6:9] = np.asarray(ini.attitudes)
     return x
 
 
-def reset(scenario: Scenario, rng: np.random.Generator, batch: int = 1) -> WorldState:
-    """A fresh batch at t = 0, drawing every random quantity from ``rng``.
+def generators(seed: int | None, batch: int) -> list[np.random.Generator]:
+    """One generator per env: env k is seeded ``seed + k`` (SB3's convention), so env k
+    of a batch reproduces a single env reset with ``seed + k``."""
+    if seed is None:
+        return [np.random.default_rng() for _ in range(batch)]
+    return [np.random.default_rng(seed + k) for k in range(batch)]
 
-    Draw order (fixed, so seeds reproduce): parameters, initial positions,
-    position disturbances, attitude disturbances.
+
+def reset(
+    scenario: Scenario, rngs: np.random.Generator | Sequence[np.random.Generator]
+) -> WorldState:
+    """A fresh batch at t = 0, one env per generator in ``rngs``.
+
+    Each env draws only from its own generator, in a fixed order (parameters,
+    initial positions, position disturbances, attitude disturbances), so an env
+    is reproduced by its generator alone, whatever batch it sits in.
     """
+    if isinstance(rngs, np.random.Generator):
+        rngs = [rngs]
+    batch = len(rngs)
     n = scenario.n_agents
-    params = _draw_params(scenario, batch, rng)
-    x = _initial_state(scenario, batch, rng)
-    pos = scenario.position_disturbance.compile(batch, n, rng)
-    att = scenario.attitude_disturbance.compile(batch, n, rng)
+    params = _draw_params(scenario, rngs)
+    x = _initial_state(scenario, rngs)
+    pos = scenario.position_disturbance.compile(n, rngs)
+    att = scenario.attitude_disturbance.compile(n, rngs)
     state = WorldState(
         x=x,
         t=np.zeros(batch),
@@ -172,14 +189,16 @@ def reset(scenario: Scenario, rng: np.random.Generator, batch: int = 1) -> World
 
 
 def reset_rows(
-    state: WorldState, scenario: Scenario, rows: np.ndarray, rng: np.random.Generator
+    state: WorldState,
+    scenario: Scenario,
+    rows: np.ndarray,
+    rngs: Sequence[np.random.Generator],
 ) -> None:
-    """Reset the envs ``rows`` (indices) in place, as :func:`reset` would for them.
+    """Reset the envs ``rows`` in place, env r drawing from ``rngs[r]`` as :func:`reset` would.
 
-    Used by vector envs for auto-reset; each reset env draws its own
-    parameters, initial conditions and disturbances from ``rng``.
+    Used by vector envs for auto-reset.
     """
-    fresh = reset(scenario, rng, batch=len(rows))
+    fresh = reset(scenario, [rngs[r] for r in rows])
     state.x[rows] = fresh.x
     state.t[rows] = 0.0
     state.ctrl[rows] = 0.0
@@ -368,7 +387,7 @@ def step(
     mode: str = "acceleration",
     gains: FloatArray | None = None,
     limits: FloatArray | None = None,
-    rng: np.random.Generator | None = None,
+    rngs: Sequence[np.random.Generator] | None = None,
 ) -> None:
     """Advance ``state`` in place by one control period under ``command``.
 
@@ -379,8 +398,8 @@ def step(
         gains: packed attitude gains (``Gains.attitude_array()``); default: the
             scenario's.
         limits: packed actuator limits (:func:`limits_array`); default: the scenario's.
-        rng: generator advancing the gust processes (needed only if the scenario
-            has gusts).
+        rngs: one generator per env advancing the gust processes (needed only if
+            the scenario has gusts).
     """
     m = MODES[mode]
     tc = scenario.time
@@ -388,9 +407,9 @@ def step(
         gains = scenario.gains.attitude_array()
     if limits is None:
         limits = limits_array(scenario)
-    if rng is not None:
-        state.pos_dist.advance_gusts(tc.control_period, rng)
-        state.att_dist.advance_gusts(tc.control_period, rng)
+    if rngs is not None:
+        state.pos_dist.advance_gusts(tc.control_period, rngs)
+        state.att_dist.advance_gusts(tc.control_period, rngs)
     kernel = _kernel_parallel if state.batch >= PARALLEL_BATCH else _kernel_serial
     pd, ad = state.pos_dist, state.att_dist
     kernel(

@@ -30,7 +30,7 @@ class Gains:
 
     Attributes:
         k_p, k_d: position-loop gains of (23) (1/s², 1/s in the linear limit).
-        alpha1: exponent α1 ∈ (0, 1) of (23); α2 = 2α1/(1 + α1) is derived.
+        alpha1: exponent α1 ∈ (0, 1) of (23) (1: the linear PD limit); α2 = 2α1/(1 + α1).
         lambda1, lambda2: position observer (20) gains λ1 (√(m/s²)·… ), λ2 (m/s³).
         a_p, a_d: attitude-law gains of (32).
         beta1: exponent β1 ∈ (0, 1) of (32); β2 = 2β1/(1 + β1) is derived.
@@ -76,8 +76,10 @@ class Gains:
             else:
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                     raise TypeError(f"gains.{f.name}={v!r}: expected a finite number")
-                if f.name in ("alpha1", "beta1") and not 0.0 < v < 1.0:
-                    raise ValueError(f"gains.{f.name}={v!r}: must lie in (0, 1)")
+                # α = 1 is the linear (Lipschitz, asymptotic) PD limit; Theorems 11
+                # and 15 need α < 1 for finite time.
+                if f.name in ("alpha1", "beta1") and not 0.0 < v <= 1.0:
+                    raise ValueError(f"gains.{f.name}={v!r}: must lie in (0, 1]")
                 if f.name != "psi_d" and v <= 0.0:
                     raise ValueError(f"gains.{f.name}={v!r}: must be > 0")
 

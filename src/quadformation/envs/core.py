@@ -102,30 +102,36 @@ class FormationCore:
             scenario.position_disturbance.gusts or scenario.attitude_disturbance.gusts
         )
         self._edges = scenario.topology.edges()
-        self.np_random = np.random.default_rng()
+        self.rngs = world.generators(None, batch)
         self.state: world.WorldState | None = None
         self.prev_action = np.zeros((batch, self.n_agents, self.actions.dim), dtype=np.float32)
 
     # -- reset -------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
-        self.np_random = np.random.default_rng(seed)
+        """Re-seed: env k's generator gets ``seed + k`` (fresh entropy for None)."""
+        self.rngs = world.generators(seed, self.batch)
 
     def reset(self, seed: int | None = None) -> Float32Array:
-        """Reset every env; a given seed re-seeds the generator first."""
+        """Reset every env; a given seed re-seeds the generators first."""
         if seed is not None:
             self.seed(seed)
-        self.state = world.reset(self.scenario, self.np_random, self.batch)
+        self.state = world.reset(self.scenario, self.rngs)
         self.prev_action[:] = 0.0
         return self.observe()
 
     def reset_rows(self, rows: np.ndarray) -> None:
         """Reset the envs ``rows`` in place (auto-reset of vector envs)."""
-        world.reset_rows(self._require(), self.scenario, rows, self.np_random)
+        world.reset_rows(self._require(), self.scenario, rows, self.rngs)
         self.prev_action[rows] = 0.0
 
-    def observe(self) -> Float32Array:
+    def observe(self, rows: np.ndarray | None = None) -> Float32Array:
+        """Observations (B, n, obs_dim) float32, or (len(rows), n, obs_dim) for ``rows``."""
         s = self._require()
-        obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.np_random)
+        if rows is None:
+            obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.rngs)
+        else:
+            rngs = [self.rngs[r] for r in rows]
+            obs = self.observer(s.x[rows], s.t[rows], s.u_real[rows], self.prev_action[rows], rngs)
         if not np.all(np.isfinite(obs)):
             # A diverged plant: the env terminates it (reason "non_finite"); the
             # observation keeps learners' buffers finite.
@@ -157,7 +163,7 @@ class FormationCore:
             mode=self.mode,
             gains=self._gains,
             limits=self._limits,
-            rng=self.np_random if self._has_gusts else None,
+            rngs=self.rngs if self._has_gusts else None,
         )
         self.prev_action[:] = a
         e_f, e_c = world.team_errors(s, self.scenario)

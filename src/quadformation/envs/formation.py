@@ -1,0 +1,277 @@
+"""``formation_v0``: the PettingZoo ParallelEnv over the batched formation core."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from ..actions import DEFAULT_ACCELERATION_SCALE
+from ..scenario import Scenario, load_scenario
+from ..world import team_errors
+from .core import CRASH_REASONS, FormationCore, RewardConfig
+
+# Finite observation bounds (PettingZoo and Gymnasium checkers reject infinite ones);
+# far beyond anything a non-crashed episode produces (the bound radius is 100 m).
+OBS_BOUND = np.float32(1e9)
+
+SCENARIO_SECTIONS = frozenset(
+    {"time", "topology", "formation", "reference", "vehicle", "actuator", "initial",
+     "disturbance", "controller", "sensor_noise", "termination", "n_agents", "name",
+     "description"}
+)  # fmt: skip
+
+
+def resolve_scenario(scenario: str | Path | Scenario, overrides: dict[str, Any]) -> Scenario:
+    """Load ``scenario`` with keyword overrides of its sections; unknown keywords raise."""
+    unknown = set(overrides) - SCENARIO_SECTIONS
+    if unknown:
+        raise TypeError(
+            f"unknown keyword argument(s) {sorted(unknown)}: not an env argument and not a "
+            f"scenario section (sections: {sorted(SCENARIO_SECTIONS)})"
+        )
+    return load_scenario(scenario, **overrides)
+
+
+class FormationEnv(ParallelEnv):
+    """Distributed formation flight of n quadrotors tracking a leader's reference.
+
+    ## Description
+    n quadrotors with the paper's dynamics (position driven by thrust along the
+    body axis, Euler-angle attitude dynamics, parameter uncertainty and external
+    disturbances) must hold a geometric formation Δ while the formation's centroid
+    tracks the leader's reference χ_d(t). Agent i hears only its in-neighbours in
+    the communication graph (``A[i, j] > 0``) and, if ``b_i > 0``, the leader.
+
+    ## Agents
+    ``drone_0 … drone_{n-1}``; all act simultaneously.
+
+    ## Action space
+    | action_mode      | Box            | physical meaning                                    |
+    |------------------|----------------|-----------------------------------------------------|
+    | "acceleration"   | [-1, 1]³       | virtual control u_i of (10) = acceleration_scale·a (m/s²); realised through (26) and the inner attitude loop (``inner_loop``) |
+    | "thrust_torque"  | [-1, 1]⁴       | T = T_min + (a0+1)/2·(T_max − T_min) (N), τ = τ_max·a[1:] |
+
+    ``inner_loop="finite_time"`` runs the project's attitude law (32) with the
+    observer (30) at the physics rate; ``"ideal"`` realises the thrust vector
+    exactly. Actions outside the box or non-finite raise ``ValueError``.
+
+    ## Observation space
+    A flat float32 Box per agent: own velocity, attitude and rates, the realised
+    control of the last period, the reference acceleration, the leader link
+    (weight, error, velocity error), the previous action, and per in-neighbour slot
+    (padded to the max in-degree) [mask, a_ij, p_i − p_j − Δ_ij, v_i − v_j];
+    optionally absolute positions. ``env.obs_layout.split(obs)`` names the parts;
+    see ``quadformation.observation`` and docs/env.md for the table.
+
+    ## Rewards
+    ``reward_mode="team"``: every agent gets
+    ``−(w_f·E_f + w_c·E_c) − w_u·mean‖a‖² − crash_penalty·[crash]`` with
+    ``E_f = sqrt(Σ_{edges i<j} ‖p_i − p_j − Δ_ij‖²)`` and ``E_c = ‖mean p − χ_d‖`` (m).
+    ``reward_mode="local"``: each agent's own in-edges and leader term.
+
+    ## Starting state
+    The scenario's initial positions (fixed, or uniform in a region), attitudes,
+    zero velocities and rates; parameters and disturbances drawn from the
+    scenario's randomisation with the reset seed.
+
+    ## Episode end
+    Termination on a crash (non-finite state, tilt beyond the limit, leaving the
+    bound radius around the reference, ground or collision if enabled), with
+    ``infos[agent]["crash_reason"]``. Truncation after ``max_cycles`` steps
+    (default: the scenario's duration / control period).
+
+    ## Arguments
+    scenario: preset or file name, path, or ``Scenario`` (default ``"paper"``).
+    action_mode: "acceleration" (default) or "thrust_torque".
+    inner_loop: "finite_time" (default) or "ideal" (acceleration mode only).
+    reward_mode: "team" (default) or "local".
+    formation_weight, centroid_weight, effort_weight, crash_penalty: reward weights.
+    absolute_observations: append p_i, χ_d, χ̇_d to observations (default False).
+    acceleration_scale: m/s² per unit action in acceleration mode (default 40).
+    max_cycles: episode length in steps (default from the scenario).
+    render_mode: None, "rgb_array" or "human".
+    Any scenario section (``time=…``, ``disturbance=…``, …): merged into the scenario.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata = {
+        "name": "formation_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 25,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario = "paper",
+        *,
+        action_mode: str = "acceleration",
+        inner_loop: str = "finite_time",
+        reward_mode: str = "team",
+        formation_weight: float = 1.0,
+        centroid_weight: float = 1.0,
+        effort_weight: float = 0.0,
+        crash_penalty: float = 10.0,
+        absolute_observations: bool = False,
+        acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
+        max_cycles: int | None = None,
+        render_mode: str | None = None,
+        **scenario_overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        self.scenario = resolve_scenario(scenario, scenario_overrides)
+        self.core = FormationCore(
+            self.scenario,
+            1,
+            action_mode=action_mode,
+            inner_loop=inner_loop,
+            acceleration_scale=acceleration_scale,
+            reward=RewardConfig(
+                formation_weight, centroid_weight, effort_weight, crash_penalty, reward_mode
+            ),
+            absolute_observations=absolute_observations,
+            max_cycles=max_cycles,
+        )
+        self.render_mode = render_mode
+        self.possible_agents = self.scenario.agents
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        layout = self.core.layout
+        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(layout.size,), dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, shape=(self.core.actions.dim,), dtype=np.float32)
+        # One object per agent, returned by identity every call (PettingZoo's contract).
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        n = self.scenario.n_agents
+        self.state_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(12 * n + 6,), dtype=np.float32)
+        self._renderer: Any = None
+
+    # -- spaces ------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def obs_layout(self) -> Any:
+        """The observation layout (``observation.ObsLayout``) with ``split()``."""
+        return self.core.layout
+
+    @property
+    def max_cycles(self) -> int:
+        return self.core.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"max_cycles={value!r}: expected a whole number >= 1")
+        self.core.max_cycles = value
+
+    # -- API ---------------------------------------------------------------------------------
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        obs = self.core.reset(seed=seed)
+        self.agents = list(self.possible_agents)
+        self._render_update()
+        infos = self._infos(None)
+        return self._pack(obs), infos
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset()")
+        missing = [a for a in self.agents if a not in actions]
+        extra = [a for a in actions if a not in self._index]
+        if missing or extra:
+            raise ValueError(
+                f"actions must have exactly the live agents {self.agents}; "
+                f"missing {missing}, unknown {extra}"
+            )
+        dim = self.core.actions.dim
+        batch = np.empty((1, len(self.possible_agents), dim), dtype=np.float64)
+        for a in self.possible_agents:
+            v = np.asarray(actions[a], dtype=np.float64)
+            if v.shape != (dim,):
+                raise ValueError(f"actions[{a!r}] has shape {v.shape}; expected ({dim},)")
+            batch[0, self._index[a]] = v
+        obs, rew, term, trunc, info = self.core.step(batch)
+        done_t, done_tr = bool(term[0]), bool(trunc[0])
+        observations = self._pack(obs)
+        rewards = {a: float(rew[0, self._index[a]]) for a in self.agents}
+        terminations = {a: done_t for a in self.agents}
+        truncations = {a: done_tr for a in self.agents}
+        infos = self._infos(info)
+        if done_t or done_tr:
+            self.agents = []
+        self._render_update()
+        return observations, rewards, terminations, truncations, infos
+
+    def _pack(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {a: obs[0, self._index[a]] for a in self.agents}
+
+    def _infos(self, info: dict[str, np.ndarray] | None) -> dict[str, dict[str, Any]]:
+        s = self.core.state
+        assert s is not None
+        if info is None:
+            e_f_b, e_c_b = team_errors(s, self.scenario)
+            e_f, e_c = float(e_f_b[0]), float(e_c_b[0])
+            reason, saturated = 0, np.zeros(len(self.possible_agents), dtype=bool)
+        else:
+            e_f, e_c = float(info["formation_error"][0]), float(info["centroid_error"][0])
+            reason, saturated = int(info["crash_reason"][0]), info["saturated"][0]
+        out = {}
+        for a in self.agents:
+            i = self._index[a]
+            d = {
+                "formation_error": e_f,
+                "centroid_error": e_c,
+                "position_disturbance": s.lumped_position[0, i].copy(),
+                "attitude_disturbance": s.lumped_attitude[0, i].copy(),
+                "saturated": bool(saturated[i]),
+            }
+            if reason:
+                d["crash_reason"] = CRASH_REASONS[reason]
+            out[a] = d
+        return out
+
+    def state(self) -> np.ndarray:
+        return self.core.global_state()[0]
+
+    # -- rendering ---------------------------------------------------------------------------
+    def _render_update(self) -> None:
+        if self.render_mode is None:
+            return
+        if self._renderer is None:
+            from ..render import TeamRenderer
+
+            self._renderer = TeamRenderer(self.scenario, mode=self.render_mode)
+        s = self.core.state
+        assert s is not None
+        if s.steps[0] == 0:
+            self._renderer.reset()
+        self._renderer.update(s.x[0], float(s.t[0]))
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            raise ValueError(
+                "render() needs a render_mode: create the env with render_mode='rgb_array' "
+                "or 'human'"
+            )
+        if self._renderer is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

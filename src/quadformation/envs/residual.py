@@ -1,0 +1,54 @@
+"""Residual RL on top of the expert: action = clip(expert + scale · π(o), −1, 1).
+
+:class:`ResidualVecEnv` wraps an agents-as-envs SB3 VecEnv: the learner's action
+is a residual in [-1, 1]^A; the wrapper computes the expert's action from the
+same observation, adds ``scale`` times the residual, and clips the sum to the
+action box (the only clipping in the project, documented here). The expert's
+observer state is reset for the rows of an env that auto-resets.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from ..policies import ExpertPolicy
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """Residual-action wrapper over :class:`~quadformation.envs.sb3.FormationSB3VecEnv`."""
+
+    def __init__(self, venv: Any, scale: float = 0.2) -> None:
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
+        super().__init__(venv)
+        self.scale = float(scale)
+        self.expert = ExpertPolicy(venv)
+        self._obs: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        obs = self.venv.reset()
+        self.expert.reset()
+        self._obs = obs
+        return obs
+
+    def expert_action(self) -> np.ndarray:
+        if self._obs is None:
+            raise RuntimeError("call reset() first")
+        return self.expert.act(self._obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        residual = np.asarray(actions, dtype=np.float32)
+        if not np.all(np.isfinite(residual)):
+            raise ValueError("residual actions must be finite")
+        base = self.expert_action()
+        self.venv.step_async(np.clip(base + self.scale * residual, -1.0, 1.0))
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        obs, rew, dones, infos = self.venv.step_wait()
+        if dones.any():
+            self.expert.reset(np.flatnonzero(dones))
+        self._obs = obs
+        return obs, rew, dones, infos

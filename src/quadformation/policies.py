@@ -1,0 +1,112 @@
+"""Analytic policies acting from local observations: the paper's expert and baselines.
+
+Each policy is a callable mapping a dict of observations to a dict of actions
+(PettingZoo style) and, via :meth:`act`, arrays (R, obs_dim) to (R, A).
+
+* :class:`ExpertPolicy`: the paper's controller (23)+(20) (and (26), (30), (32)
+  in ``thrust_torque`` mode) with the env scenario's gains.
+* ``expert-no-observer``: the same without the disturbance observers.
+* ``linear-consensus``: the classical PD consensus law, (23) with α1 = 1 (so
+  α2 = 1) and no observer: Lipschitz, asymptotic convergence.
+* ``hover``: the command that holds a nominal quadrotor level (zero u).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .control.gains import Gains
+from .rollout import make_expert
+
+POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
+
+
+def _core(env: Any) -> Any:
+    core = getattr(getattr(env, "unwrapped", env), "core", None)
+    if core is None:
+        raise TypeError(f"{env!r} is not a quadformation env (no .core)")
+    return core
+
+
+class ExpertPolicy:
+    """The paper's expert for a quadformation env, from the agents' observations alone.
+
+    ``ExpertPolicy(env)`` reads the env's scenario (nominal parameters, gains,
+    control period) and action scaling. Its observers and differentiators are
+    stateful: call :meth:`reset` at the start of every episode (the env's
+    ``reset`` does not know about the policy). Works for the ParallelEnv (dicts)
+    and, through :meth:`act`, for batched rows from the vector envs (rows in
+    env-major order: env b, agent i is row b·n + i).
+
+    Its output saturates at the action box; ``clipped`` counts rows clipped in
+    the last call.
+    """
+
+    def __init__(self, env: Any, gains: Gains | None = None) -> None:
+        self.core = _core(env)
+        self._expert = make_expert(self.core, gains)
+        self._agents = self.core.scenario.agents
+
+    @property
+    def gains(self) -> Gains:
+        return self._expert.gains
+
+    @property
+    def clipped(self) -> int:
+        return int(self._expert.clipped.sum())
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Clear observer state (all rows, or only ``rows`` after an auto-reset)."""
+        self._expert.reset(rows)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (R, A) float32 for observations (R, obs_dim)."""
+        return self._expert(np.asarray(obs, dtype=np.float32))
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        missing = [a for a in self._agents if a not in observations]
+        if missing and len(missing) < len(self._agents):
+            raise ValueError(f"observations lack agents {missing}; the expert needs every agent")
+        if missing:
+            return {}
+        rows = np.stack([observations[a] for a in self._agents])
+        acts = self.act(rows)
+        return {a: acts[i] for i, a in enumerate(self._agents)}
+
+
+class HoverPolicy:
+    """Holds every quadrotor level at nominal hover thrust; ignores observations."""
+
+    def __init__(self, env: Any) -> None:
+        core = _core(env)
+        from .world import hover_command
+
+        cmd = hover_command(core.scenario, 1, core.mode)[0, 0]
+        self._action = core.actions.to_normalized(cmd).astype(np.float32)
+        self._agents = core.scenario.agents
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Stateless."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self._action, (len(obs), len(self._action))).copy()
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {a: self._action.copy() for a in observations}
+
+
+def make_policy(name: str, env: Any) -> Any:
+    """A named analytic policy for ``env`` (one of ``POLICIES``)."""
+    core = _core(env)
+    g = core.scenario.gains
+    if name == "expert":
+        return ExpertPolicy(env)
+    if name == "expert-no-observer":
+        return ExpertPolicy(env, g.replace(position_observer=False, attitude_observer=False))
+    if name == "linear-consensus":
+        return ExpertPolicy(env, g.replace(alpha1=1.0, position_observer=False))
+    if name == "hover":
+        return HoverPolicy(env)
+    raise ValueError(f"policy={name!r} is not one of {POLICIES}")
