@@ -269,12 +269,15 @@ def observer_conditions(rollouts: dict[Config, Rollout]) -> list[dict[str, Any]]
         "position": _sinusoid_rate_bound(sc.position_disturbance),
         "attitude": _sinusoid_rate_bound(sc.attitude_disturbance),
     }
-    sources: list[tuple[str, str, float, float, bool]] = [
-        ("Table 1 (analytic, no τ term)", "-", table1["position"], table1["attitude"], True)
+    # (rates from, window, M2, L2, steady state, presets to check)
+    sources: list[tuple[str, str, float, float, bool, tuple[str, ...]]] = [
+        ("Table 1 (analytic, no τ term)", "-", table1["position"], table1["attitude"], True, GAINS)
     ]
     for cfg, ro in rollouts.items():
         diverged = bool(ro.metrics(WINDOW)["diverged"])
         fin = metrics.final_window(ro.t, WINDOW)
+        # d' of the ideal plant has no τ term: its rates bound both presets' observers.
+        presets = GAINS if cfg.plant == "ideal" else (cfg.gains,)
         sources.append(
             (
                 cfg.title,
@@ -282,6 +285,7 @@ def observer_conditions(rollouts: dict[Config, Rollout]) -> list[dict[str, Any]]
                 _max_rate(ro.t, ro.delta_true),
                 _max_rate(ro.t, ro.dprime_true),
                 True,
+                presets,
             )
         )
         sources.append(
@@ -291,10 +295,11 @@ def observer_conditions(rollouts: dict[Config, Rollout]) -> list[dict[str, Any]]
                 _max_rate(ro.t[fin], ro.delta_true[fin]),
                 _max_rate(ro.t[fin], ro.dprime_true[fin]),
                 not diverged,
+                presets,
             )
         )
-    for name, window, m2, l2, meaningful in sources:
-        for preset in GAINS:
+    for name, window, m2, l2, meaningful, check in sources:
+        for preset in check:
             g = PRESETS[preset]
             problems = check_observer_gains(
                 g, position_rate_bound=m2, attitude_rate_bound=l2, warn=False
@@ -607,7 +612,7 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
                     ax.set_title(sc.agents[i], fontsize=9)
                 if k == 2:
                     ax.set_xlabel("time [s]")
-                _robust_ylim(ax, true[:last, i, k], est[:last, i, k])
+                _robust_ylim(ax, t, true[:last, i, k], est[:last, i, k])
         axes[0, 0].legend(fontsize=7)
         name = "position disturbances δ" if figno == 6 else "attitude lumped disturbances d'"
         fig.suptitle(f"Fig. {figno}: estimated vs true {name}{extra}\n{full_title}", fontsize=9)
@@ -664,20 +669,17 @@ def _bar(items: list[Any], enabled: bool, desc: str) -> Iterator[Any]:
     yield from items
 
 
-def _robust_ylim(ax: Any, *series: np.ndarray) -> None:
-    """Limit the y-axis to the true signal's range (plus margin) if the estimate's
-    transient would otherwise flatten it; the estimate is clipped, not hidden."""
-    true = series[0][np.isfinite(series[0])]
-    both = np.concatenate([s[np.isfinite(s)] for s in series])
-    if true.size == 0 or both.size == 0:
+def _robust_ylim(ax: Any, t: np.ndarray, *series: np.ndarray) -> None:
+    """Fit the y-axis to both series after the initial transient (first 10 % of the
+    run), so a chattering estimate and a small true signal stay readable; the
+    transient is clipped at the axis, not removed."""
+    late = t >= t[0] + 0.1 * (t[-1] - t[0])
+    vals = np.concatenate([s[late][np.isfinite(s[late])] for s in series])
+    if vals.size == 0:
         return
-    lo, hi = float(np.min(true)), float(np.max(true))
-    span = max(hi - lo, 1e-6)
-    blo, bhi = float(np.min(both)), float(np.max(both))
-    if (bhi - blo) > 8.0 * span:
-        pad = 1.5 * span
-        # keep the late-time estimate visible
-        ax.set_ylim(min(lo - pad, np.percentile(both, 2)), max(hi + pad, np.percentile(both, 98)))
+    lo, hi = float(vals.min()), float(vals.max())
+    pad = 0.1 * max(hi - lo, 1e-6)
+    ax.set_ylim(lo - pad, hi + pad)
 
 
 def _row(cfg: Config, ro: Rollout) -> dict[str, Any]:

@@ -50,10 +50,12 @@ class FormationEnv(ParallelEnv):
     ``drone_0 … drone_{n-1}``; all act simultaneously.
 
     ## Action space
-    | action_mode      | Box            | physical meaning                                    |
-    |------------------|----------------|-----------------------------------------------------|
-    | "acceleration"   | [-1, 1]³       | virtual control u_i of (10) = acceleration_scale·a (m/s²); realised through (26) and the inner attitude loop (``inner_loop``) |
-    | "thrust_torque"  | [-1, 1]⁴       | T = T_min + (a0+1)/2·(T_max − T_min) (N), τ = τ_max·a[1:] |
+    | action_mode     | Box      | physical meaning                                     |
+    |-----------------|----------|------------------------------------------------------|
+    | "acceleration"  | [-1, 1]³ | virtual control u_i of (10) = acceleration_scale·a   |
+    |                 |          | (m/s²), realised through (26) and the inner loop     |
+    | "thrust_torque" | [-1, 1]⁴ | T = T_min + (a0+1)/2·(T_max − T_min) (N),            |
+    |                 |          | τ = τ_max·a[1:]                                      |
 
     ``inner_loop="finite_time"`` runs the project's attitude law (32) with the
     observer (30) at the physics rate; ``"ideal"`` realises the thrust vector
