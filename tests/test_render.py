@@ -1,0 +1,213 @@
+"""Rendering: headless, fast, deterministic (render.py, layer 4)."""
+
+from __future__ import annotations
+
+import logging
+import warnings
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+iio = pytest.importorskip("imageio.v2")
+
+from quadformation import load_scenario  # noqa: E402
+from quadformation.render import TeamRenderer, thrust_axes, write_video  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("paper")
+
+
+def _state(scenario, t: float, *, tilt: float = 0.0) -> np.ndarray:
+    pos, _, _ = scenario.reference(np.asarray(t))
+    x = np.zeros((scenario.n_agents, 12))
+    x[:, 0:3] = pos + scenario.offsets + 0.2 * np.arange(scenario.n_agents)[:, None]
+    x[:, 6] = tilt
+    return x
+
+
+def _frames(scenario, n: int, *, width: int = 160, height: int = 120) -> list[np.ndarray]:
+    r = TeamRenderer(scenario, mode="rgb_array", width=width, height=height)
+    out = []
+    for k in range(n):
+        r.update(_state(scenario, 0.5 * k), 0.5 * k)
+        out.append(r.render())
+    r.close()
+    return out
+
+
+def test_thrust_axes_level_and_rolled():
+    np.testing.assert_allclose(thrust_axes(np.zeros(3)), [0.0, 0.0, 1.0])
+    # (2) with φ = π/2, θ = ψ = 0: (0, −1, 0).
+    np.testing.assert_allclose(thrust_axes([np.pi / 2, 0, 0]), [0.0, -1.0, 0.0], atol=1e-12)
+    axes = thrust_axes(np.random.default_rng(0).uniform(-1, 1, (5, 4, 3)))
+    np.testing.assert_allclose(np.linalg.norm(axes, axis=-1), 1.0)
+
+
+def test_rgb_array_image(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array")
+    r.update(_state(scenario, 1.0), 1.0)
+    img = r.render()
+    assert isinstance(img, np.ndarray)
+    assert img.shape == (480, 640, 3)
+    assert img.dtype == np.uint8
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 10
+    r.close()
+
+
+def test_render_before_update_and_after_reset(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array", width=200, height=150)
+    assert r.render().shape == (150, 200, 3)
+    r.update(_state(scenario, 2.0), 2.0)
+    r.reset()
+    assert r.render().shape == (150, 200, 3)
+    r.close()
+
+
+def test_different_states_give_different_images(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array", width=320, height=240)
+    r.update(_state(scenario, 1.0), 1.0)
+    a = r.render()
+    r.update(_state(scenario, 1.0, tilt=0.5), 1.0)
+    b = r.render()
+    r.update(_state(scenario, 7.0), 7.0)
+    c = r.render()
+    assert not np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    r.close()
+
+
+def test_deterministic(scenario):
+    a = _frames(scenario, 3)
+    b = _frames(scenario, 3)
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa, fb)
+
+
+@pytest.mark.parametrize(("width", "height"), [(320, 200), (317, 241)])
+def test_custom_size(scenario, width, height):
+    r = TeamRenderer(scenario, mode="rgb_array", width=width, height=height)
+    r.update(_state(scenario, 0.0), 0.0)
+    assert r.render().shape == (height, width, 3)
+    r.close()
+
+
+def test_trail_keeps_last_updates(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array", trail_length=4)
+    for k in range(10):
+        r.update(_state(scenario, 0.1 * k), 0.1 * k)
+    assert len(r._trail) == 4
+    np.testing.assert_array_equal(r._trail[-1], _state(scenario, 0.9)[:, 0:3])
+    r.reset()
+    assert len(r._trail) == 0
+
+
+def test_update_rejects_wrong_shape(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array")
+    with pytest.raises(ValueError, match=r"\(3, 12\)"):
+        r.update(np.zeros((2, 12)), 0.0)
+
+
+def test_human_headless_returns_none_without_warning(scenario, caplog):
+    import matplotlib
+
+    if matplotlib.get_backend().lower() != "agg":
+        pytest.skip("needs the headless Agg backend")
+    r = TeamRenderer(scenario, mode="human", width=160, height=120)
+    r.update(_state(scenario, 0.0), 0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with caplog.at_level(logging.INFO, logger="quadformation.render"):
+            assert r.render() is None
+            assert r.render() is None
+    msgs = [rec for rec in caplog.records if rec.name == "quadformation.render"]
+    assert len(msgs) == 1
+    assert "display" in msgs[0].getMessage()
+    r.close()
+
+
+def test_bad_mode_and_arguments(scenario):
+    with pytest.raises(ValueError, match="rgb_array"):
+        TeamRenderer(scenario, mode="ansi")
+    with pytest.raises(ValueError, match="width"):
+        TeamRenderer(scenario, mode="rgb_array", width=0)
+    with pytest.raises(ValueError, match="trail_length"):
+        TeamRenderer(scenario, mode="rgb_array", trail_length=-1)
+
+
+def test_close_twice(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array", width=160, height=120)
+    r.render()
+    r.close()
+    r.close()
+    TeamRenderer(scenario, mode="human").close()
+
+
+def test_write_gif(scenario, tmp_path):
+    frames = _frames(scenario, 4)
+    path = write_video(frames, tmp_path / "sub" / "team.gif", fps=10)
+    assert path == tmp_path / "sub" / "team.gif"
+    assert path.stat().st_size > 0
+    back = iio.mimread(path)
+    assert len(back) == len(frames)
+    assert back[0].shape[:2] == frames[0].shape[:2]
+
+
+def test_write_mp4_odd_size(scenario, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    frames = _frames(scenario, 5, width=161, height=121)
+    path = write_video(iter(frames), str(tmp_path / "team.mp4"), fps=10)
+    assert path.stat().st_size > 0
+    reader = iio.get_reader(path, format="FFMPEG")
+    try:
+        # Index frames explicitly: iterating past the end makes the legacy reader
+        # restart ffmpeg and leak its pipes (a ResourceWarning).
+        back = [reader.get_data(i) for i in range(reader.count_frames())]
+    finally:
+        reader.close()
+    assert len(back) == len(frames)
+    assert back[0].shape == (122, 162, 3)
+
+
+def test_write_video_rejects_bad_input(scenario, tmp_path):
+    frames = _frames(scenario, 1)
+    with pytest.raises(ValueError, match=r"\.gif"):
+        write_video(frames, tmp_path / "team.avi")
+    with pytest.raises(ValueError, match="at least one frame"):
+        write_video([], tmp_path / "empty.gif")
+    with pytest.raises(ValueError, match="uint8"):
+        write_video([np.zeros((8, 8, 3))], tmp_path / "float.gif")
+    with pytest.raises(ValueError, match="fps"):
+        write_video(frames, tmp_path / "team.gif", fps=0)
+
+
+def test_plotting_is_imported_lazily():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, quadformation.render; "
+        "bad = [m for m in ('matplotlib', 'imageio') if m in sys.modules]; "
+        "sys.exit(str(bad) if bad else 0)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_missing_viz_extra_message(scenario, monkeypatch, tmp_path):
+    import sys
+
+    r = TeamRenderer(scenario, mode="rgb_array")
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "imageio", None)
+    monkeypatch.setitem(sys.modules, "imageio.v2", None)
+    with pytest.raises(ImportError, match=r"quadformation\[viz\]"):
+        r.render()
+    with pytest.raises(ImportError, match=r"quadformation\[viz\]"):
+        write_video(_blank_frames(), tmp_path / "x.gif")
+
+
+def _blank_frames() -> list[np.ndarray]:
+    return [np.zeros((8, 8, 3), dtype=np.uint8)]
