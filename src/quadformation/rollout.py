@@ -139,8 +139,9 @@ def simulate(
         action_mode: ``"acceleration"`` (the world runs the attitude loop at the
             physics rate) or ``"thrust_torque"`` (the expert runs both loops at the
             control period).
-        control_period, physics_step, duration: overrides of the scenario's time
-            settings (s).
+        control_period: override of the scenario's control period (s).
+        physics_step: override of the scenario's physics step (s).
+        duration: override of the scenario's duration (s).
         seed: seed of the scenario's randomisation.
         progress: called with the number of steps done, for progress bars.
     """

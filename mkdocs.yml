@@ -1,0 +1,32 @@
+site_name: quadformation
+site_description: Multi-agent quadrotor formation flight for reinforcement learning
+repo_url: https://example.invalid/quadformation
+strict: true
+theme:
+  name: material
+nav:
+  - Home: index.md
+  - Environment (formation_v0): env.md
+  - Scenarios: scenarios.md
+  - Reproduction of the paper: reproduction.md
+  - Policy benchmark: benchmark.md
+  - Performance: performance.md
+  - API reference: api.md
+hooks:
+  - docs/hooks.py
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+markdown_extensions:
+  - tables
+  - admonition
+  - toc:
+      permalink: true
