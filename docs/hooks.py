@@ -12,8 +12,10 @@ from typing import Any
 def _env_spaces() -> str:
     from quadformation import formation_v0
 
-    lines = ["| scenario | action_mode | agents | observation space | action space | state space |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| scenario | action_mode | agents | observation space | action space | state space |",
+        "|---|---|---|---|---|---|",
+    ]
     for scenario in ("paper", "hexagon_ring", "random_50"):
         for mode in ("acceleration", "thrust_torque"):
             env = formation_v0.parallel_env(scenario=scenario, action_mode=mode)
@@ -23,8 +25,8 @@ def _env_spaces() -> str:
                 f"`{env.observation_space(a)}` | `{env.action_space(a)}` | `{env.state_space}` |"
             )
     env = formation_v0.parallel_env(scenario="paper")
-    lines += ["", "Observation layout of `paper` (acceleration mode), from `env.obs_layout.parts()`:",
-              "", "| part | slice |", "|---|---|"]  # fmt: skip
+    title = "Observation layout of `paper` (acceleration mode), from `env.obs_layout.parts()`:"
+    lines += ["", title, "", "| part | slice |", "|---|---|"]
     for name, sl in env.obs_layout.parts().items():
         lines.append(f"| `{name}` | `[{sl.start}:{sl.stop}]` |")
     return "\n".join(lines)
