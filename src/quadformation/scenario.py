@@ -8,7 +8,8 @@ that names the key. Overrides go through the same path
 
 Sections (all optional except ``n_agents``; defaults are the paper's)::
 
-    name, description, n_agents
+    name, description, n_agents, expert_solves (bool: the default expert is
+                  expected to solve it; tests hold shipped files to it)
     [time]        physics_step (s), control_period (s), duration (s), integrator
     [topology]    kind + builder arguments (topology.py)
     [formation]   kind + builder arguments, or offsets = [[x, y, z], ...] (m)
@@ -215,6 +216,8 @@ class Scenario:
     sensor_noise: SensorNoise
     termination: Termination
     spec: Mapping[str, Any]  # the validated source mapping, for replace() and saving
+    # Whether the default expert is expected to solve it (tests hold shipped files to it).
+    expert_solves: bool = True
 
     @property
     def agents(self) -> list[str]:
@@ -238,6 +241,7 @@ class Scenario:
 
 
 _TOP_KEYS = {
+    "expert_solves",
     "name",
     "description",
     "n_agents",
@@ -383,6 +387,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
     desc = spec.get("description", "")
     if not isinstance(name, str) or not isinstance(desc, str):
         raise ValueError("scenario.name and scenario.description must be strings")
+    expert_solves = _bool(spec.get("expert_solves", True), "scenario.expert_solves")
 
     time = _dataclass_section(
         TimeConfig,
@@ -526,6 +531,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         sensor_noise=noise,
         termination=term,
         spec=spec,
+        expert_solves=expert_solves,
     )
 
 

@@ -247,6 +247,7 @@ def _kernel(
     a_p, a_d, beta1, beta2 = gains[0], gains[1], gains[2], gains[3]
     rho1, rho2, deriv = gains[4], gains[5], int(gains[6])
     lip, omega, psi_d, use_obs = gains[7], gains[8], gains[9], gains[10] > 0.5
+    tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
     for b in prange(nb):
         scratch = np.zeros((6, STATE_DIM))
@@ -264,7 +265,7 @@ def _kernel(
             thrust = 0.0
             if mode != MODE_THRUST_TORQUE:
                 thrust, ang_d[0], ang_d[1] = laws.thrust_and_attitude(
-                    cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d
+                    cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d, tilt_max
                 )
                 ang_d[2] = psi_d
             else:

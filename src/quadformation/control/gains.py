@@ -8,7 +8,9 @@ Two presets ship:
   coupled plant.
 * ``"default"``: the paper's position loop and position observer unchanged, with
   a faster attitude loop and attitude observer so that the inner loop realises
-  the virtual control the position loop assumes (time-scale separation).
+  the virtual control the position loop assumes (time-scale separation), and a
+  60° cone limit on the thrust vector of (26) so that large formation errors
+  (many neighbours, far starts) cannot command a sideways or downward thrust.
   The values and the measurement that chose them are in docs/reproduction.md.
 """
 
@@ -41,6 +43,8 @@ class Gains:
         levant_lipschitz: L of the Levant differentiator (bound on |Φ_d'''|, rad/s³).
         linear_bandwidth: ω of the linear tracking differentiator (rad/s).
         psi_d: desired yaw ψ_d (rad), the free variable of (26).
+        tilt_limit_deg: cone limit on the thrust vector of (26), degrees; 0 applies
+            (26) as printed (see ``laws.thrust_and_attitude``).
         position_observer, attitude_observer: switch the observers' compensation
             on or off (off gives the "no observer" ablation).
     """
@@ -59,6 +63,7 @@ class Gains:
     levant_lipschitz: float = 50.0
     linear_bandwidth: float = 40.0
     psi_d: float = 0.0
+    tilt_limit_deg: float = 0.0
     position_observer: bool = True
     attitude_observer: bool = True
 
@@ -80,7 +85,9 @@ class Gains:
                 # and 15 need α < 1 for finite time.
                 if f.name in ("alpha1", "beta1") and not 0.0 < v <= 1.0:
                     raise ValueError(f"gains.{f.name}={v!r}: must lie in (0, 1]")
-                if f.name != "psi_d" and v <= 0.0:
+                if f.name == "tilt_limit_deg" and not 0.0 <= v < 90.0:
+                    raise ValueError(f"gains.tilt_limit_deg={v!r}: must lie in [0, 90)")
+                if f.name not in ("psi_d", "tilt_limit_deg") and v <= 0.0:
                     raise ValueError(f"gains.{f.name}={v!r}: must be > 0")
 
     @property
@@ -119,6 +126,7 @@ class Gains:
                 self.linear_bandwidth,
                 self.psi_d,
                 1.0 if self.attitude_observer else 0.0,
+                np.deg2rad(self.tilt_limit_deg),
             ]
         )
 
@@ -138,7 +146,7 @@ class Gains:
 
 
 PAPER = Gains()
-DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none")
+DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none", tilt_limit_deg=60.0)
 PRESETS: dict[str, Gains] = {"paper": PAPER, "default": DEFAULT}
 
 

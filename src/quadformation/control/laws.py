@@ -59,9 +59,14 @@ def observer_step(
     return xhat + h * (bu + dhat + k1 * sig(e, 0.5)), dhat + h * k2 * sign(e)
 
 
+# With a tilt limit, the vertical part u_r + g of the thrust vector is kept at
+# least this fraction of g, so the thrust never points sideways or down.
+MIN_VERTICAL_FRACTION = 0.25
+
+
 @njit(cache=True, inline="always")
 def thrust_and_attitude(
-    u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float
+    u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float, tilt_max: float
 ) -> tuple[float, float, float]:
     """(26): thrust and desired roll/pitch that realise the virtual control ``u``.
 
@@ -70,8 +75,20 @@ def thrust_and_attitude(
     atan2 is the same wherever that is valid and stays right when u_r + g ≤ 0
     (NOTES.md). Returns ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives
     zero thrust and level attitude.
+
+    ``tilt_max > 0`` (rad) limits the thrust vector to a cone (not in the paper):
+    ``u_r + g`` is raised to at least ``MIN_VERTICAL_FRACTION·g`` and the
+    horizontal part is scaled down to ``(u_r + g)·tan(tilt_max)``. ``tilt_max <= 0``
+    applies (26) as printed.
     """
     w = u_r + g
+    if tilt_max > 0.0:
+        w = max(w, MIN_VERTICAL_FRACTION * g)
+        horiz = math.sqrt(u_p * u_p + u_q * u_q)
+        cap = w * math.tan(tilt_max)
+        if horiz > cap:
+            u_p *= cap / horiz
+            u_q *= cap / horiz
     norm = math.sqrt(u_p * u_p + u_q * u_q + w * w)
     if norm == 0.0:
         return 0.0, 0.0, 0.0
