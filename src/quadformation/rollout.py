@@ -200,38 +200,40 @@ def simulate(
     obs = core.reset(seed=seed)
     s = core.state
     assert s is not None
+    log["delta_true"][0] = s.lumped_position[0]
     crashed = ""
     sat = 0
     clipped = 0
-    for k in range(T):
+
+    def record(k: int) -> None:
         log["positions"][k] = s.x[0, :, 0:3]
         log["velocities"][k] = s.x[0, :, 3:6]
         log["attitudes"][k] = s.x[0, :, 6:9]
         log["rates"][k] = s.x[0, :, 9:12]
-        ef, ec = _errors(core)
-        e_f[k], e_c[k] = ef, ec
-        if k == steps:
-            break
+        e_f[k], e_c[k] = _errors(core)
+
+    record(0)
+    for k in range(steps):
         action = np.asarray(act(obs.reshape(n, -1)), dtype=np.float32).reshape(1, n, -1)
         if expert is not None:
             clipped += int(expert.clipped.sum())
+            # After its call at sample k the expert holds its estimates for time t_k.
+            log["delta_hat"][k] = expert._state[:, 3:6]
+            if core.mode == "thrust_torque":
+                log["dprime_hat"][k] = expert._state[:, 12:15]
         obs, _, term, _, info = core.step(action)
         sat += int(info["saturated"].sum())
         thrust[k] = s.applied[0, :, 0]
         log["torque"][k] = s.applied[0, :, 1:4]
         peak_t[k] = s.peak[0, :, 0]
         peak_tau[k] = s.peak[0, :, 1]
-        # Disturbances and estimates at the end of the period (sample k + 1).
+        # True disturbances at the end of the period (sample k + 1); the inner
+        # loop's attitude estimate is advanced through the period too.
         log["delta_true"][k + 1] = s.lumped_position[0]
         log["dprime_true"][k + 1] = s.lumped_attitude[0]
-        if expert is not None:
-            # the expert's estimate of δ at k+1 is formed at its next call; take
-            # the observer's state after this period's update for the same time.
-            log["delta_hat"][k + 1] = expert._state[:, 3:6]
-            if core.mode == "thrust_torque":
-                log["dprime_hat"][k + 1] = expert._state[:, 12:15]
-        if core.mode != "thrust_torque":
+        if core.mode == "acceleration":
             log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
+        record(k + 1)
         if term[0]:
             crashed = _reason(info["crash_reason"][0])
             T = k + 2

@@ -362,7 +362,7 @@ def _build_formation(d: Mapping[str, Any], n: int) -> tuple[np.ndarray, str]:
     kind = d.pop("kind", "polygon")
     try:
         return formations.make(kind, n, **d), kind
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ValueError(f"formation: {exc}") from None
 
 
@@ -371,7 +371,7 @@ def _build_reference(d: Mapping[str, Any]) -> Any:
     kind = d.pop("kind", "helix")
     try:
         return references.make(kind, **d)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ValueError(f"reference: {exc}") from None
 
 
@@ -507,7 +507,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         {
             "tilt_limit_deg": lambda v, w: _num(v, w, low=0.0, strict=True),
             "bound_radius": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "ground_height": lambda v, w: _num(v, w),
+            "ground_height": lambda v, w: None if v is None else _num(v, w),
             "collision_radius": opt_pos,
         },
     )
