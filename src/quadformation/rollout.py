@@ -74,8 +74,8 @@ class Rollout:
             "convergence_time_1cm": metrics.convergence_time(t, err, 0.01) if finite else None,
             "formation_error_rms_final": metrics.rms(self.formation_error, fin),
             "centroid_error_rms_final": metrics.rms(self.centroid_error, fin),
-            "observer_error_rms_position": metrics.rms(self.delta_hat - self.delta_true, fin),
-            "observer_error_rms_attitude": metrics.rms(self.dprime_hat - self.dprime_true, fin),
+            "observer_error_rms_position": _observer_rms(self.delta_hat, self.delta_true, fin),
+            "observer_error_rms_attitude": _observer_rms(self.dprime_hat, self.dprime_true, fin),
             "peak_thrust": float(np.nanmax(self.peak_thrust_per_step)),
             "peak_tilt_deg": float(np.nanmax(tilt)),
             "peak_torque": float(np.nanmax(self.peak_torque_per_step)),
@@ -91,6 +91,14 @@ class Rollout:
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in out.items()
         }
+
+
+def _observer_rms(estimate: FloatArray, truth: FloatArray, window: np.ndarray) -> float:
+    """RMS estimation error over the samples of ``window`` where an estimate exists
+    (none at the final sample, nor anywhere for the ideal plant's attitude)."""
+    err = estimate - truth
+    rows = window & np.isfinite(err).all(axis=(1, 2))
+    return metrics.rms(err, rows) if rows.any() else float("nan")
 
 
 def _nominal(scenario: Scenario) -> np.ndarray:
