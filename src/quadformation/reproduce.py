@@ -15,6 +15,8 @@ per gains and period with derivative "n/a"), and writes to ``out``::
     torque_reading.{json,md} Table 1's attitude disturbance read as a torque
     observer_conditions.{json,md}
                              (21)/(31) checked on the measured disturbance rates
+    observer_accuracy.{json,md}
+                             observer errors against the discretisation floor
     figures/<label>/fig2..fig7_*.png   the paper's Figures 2-7 per headline run
     figures/error_vs_time.png          max(E_f, E_c) of the headline runs
 
@@ -134,7 +136,8 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
         progress: show a tqdm bar over the runs (no bar if tqdm is missing).
 
     Returns:
-        ``{"meta", "rows", "gain_sweep", "torque_reading", "observer_conditions"}``;
+        ``{"meta", "rows", "gain_sweep", "torque_reading", "observer_conditions",
+        "observer_accuracy"}``;
         ``meta`` and ``rows`` are what ``metrics.json`` holds.
     """
     out = Path(out)
@@ -169,12 +172,23 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
         format_observer_conditions(conditions, meta), encoding="utf-8"
     )
 
+    accuracy = observer_accuracy(kept)
+    _write_json(out / "observer_accuracy.json", {"meta": meta, "rows": accuracy})
+    (out / "observer_accuracy.md").write_text(
+        format_observer_accuracy(accuracy, meta), encoding="utf-8"
+    )
+
     fig_dir = out / "figures"
     for cfg in _bar(list(kept), progress, "figures"):
         plot_rollout(kept[cfg], fig_dir / cfg.label, cfg.title)
     plot_error_vs_time({cfg.title: kept[cfg] for cfg in kept}, fig_dir / "error_vs_time.png")
 
-    result.update(gain_sweep=sweep, torque_reading=torque, observer_conditions=conditions)
+    result.update(
+        gain_sweep=sweep,
+        torque_reading=torque,
+        observer_conditions=conditions,
+        observer_accuracy=accuracy,
+    )
     return result
 
 
@@ -324,6 +338,87 @@ def observer_conditions(rollouts: dict[Config, Rollout]) -> list[dict[str, Any]]
     return rows
 
 
+def observer_accuracy(rollouts: dict[Config, Rollout]) -> list[dict[str, Any]]:
+    """Observer error against the signal and the discretisation floor, final window.
+
+    Per rollout and channel (position δ, attitude d'): per-component RMS of the
+    true signal and of the error, the largest per-component mean error (bias),
+    and the per-step resolution of the discrete observer: λ2·Tc for (20) (run at
+    the control period by the expert) and ρ2·h for (30) (run at the physics step
+    h by the world in acceleration mode). Empty for a diverged run.
+    """
+    rows = []
+    for cfg, ro in rollouts.items():
+        fin = metrics.final_window(ro.t, WINDOW)
+        diverged = bool(ro.metrics(WINDOW)["diverged"])
+        g = PRESETS[cfg.gains]
+        h = ro.scenario.time.physics_step
+        for channel, est, true, floor, ok in (
+            ("position δ (20)", ro.delta_hat, ro.delta_true, g.lambda2 * cfg.control_period, True),
+            ("attitude d' (30)", ro.dprime_hat, ro.dprime_true, g.rho2 * h, cfg.plant != "ideal"),
+        ):
+            err = (est - true)[fin]
+            if diverged or not ok:
+                stats = dict.fromkeys(("signal_rms", "error_rms", "max_bias"), None)
+            else:
+                stats = {
+                    "signal_rms": float(np.sqrt(np.nanmean(true[fin] ** 2))),
+                    "error_rms": float(np.sqrt(np.nanmean(err**2))),
+                    "max_bias": float(np.nanmax(np.abs(np.nanmean(err, axis=0)))),
+                }
+            rows.append(
+                {
+                    "configuration": cfg.title,
+                    "gains": cfg.gains,
+                    "plant": cfg.plant,
+                    "channel": channel,
+                    "step_resolution": floor,
+                    "diverged": diverged,
+                    "observer_run": ok,
+                    **stats,
+                }
+            )
+    return rows
+
+
+def format_observer_accuracy(
+    rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = None
+) -> str:
+    """The observer accuracy rows as a markdown table."""
+    cols = (
+        "configuration",
+        "channel",
+        "per-step resolution",
+        "RMS true signal",
+        "RMS error",
+        "max |mean error|",
+        "note",
+    )
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    for r in rows:
+        note = (
+            "diverged"
+            if r["diverged"]
+            else ("observer not run (ideal plant)" if not r["observer_run"] else "")
+        )
+        cells = [
+            r["configuration"],
+            r["channel"],
+            _num(r["step_resolution"]),
+            _num(r["signal_rms"]),
+            _num(r["error_rms"]),
+            _num(r["max_bias"]),
+            note,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    note = (
+        f"\nPer-component values (m/s² for δ, rad/s² for d') over the final {WINDOW:g} s."
+        " Per-step resolution: λ2·Tc for the position observer (20), ρ2·h (physics step h)"
+        " for the attitude observer (30).\n"
+    )
+    return _header(meta, "Observer accuracy") + "\n".join(lines) + note
+
+
 # ------------------------------------------------------------------- tables
 def format_table(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = None) -> str:
     """The grid as a markdown table (None as "—", convergence never reached as "never")."""
@@ -342,8 +437,8 @@ def format_table(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = N
             _time(r["convergence_time_1cm"]),
             _num(r["formation_error_rms_final"]),
             _num(r["centroid_error_rms_final"]),
-            _num(r["observer_error_rms_position"]),
-            "n/a" if ideal else _num(r["observer_error_rms_attitude"]),
+            _num(r.get("observer_error_rms_position_logged")),
+            "n/a" if ideal else _num(r.get("observer_error_rms_attitude_logged")),
             _num(r["peak_thrust"]),
             _num(r["peak_tilt_deg"], 3),
             "n/a" if ideal else _num(r["peak_torque"]),
@@ -358,11 +453,12 @@ _TABLE_NOTES = f"""
 T*: first time after which max(E_f, E_c) stays below 5 cm / 1 cm to the end
 ("never": not below at the end, or the run crashed). RMS over the final
 {WINDOW:g} s; E_f formation error, E_c centroid error (m). Observer errors: RMS over
-the final window of ‖δ̂ − δ‖ (m/s², all agents and axes) and ‖d̂' − d'‖ (rad/s²).
+the final window of ‖δ̂ − δ‖ (m/s², all agents and axes) and ‖d̂' − d'‖ (rad/s²),
+over the samples where the rollout logged both (`*_logged` in metrics.json).
 peak |τ| is the largest rotor-force difference τ of (32) (N). Ideal plant: no
 attitude loop, so no attitude observer and no torque ("n/a"). Diverged: crashed,
-non-finite, or steady error above {metrics.DIVERGENCE_ERROR:g} m; a crashed run's
-metrics that need its final sample are "—".
+non-finite, or steady error above {metrics.DIVERGENCE_ERROR:g} m; for a crashed run
+the "final window" is the last {WINDOW:g} s before the crash (or the whole run).
 """
 
 
@@ -598,12 +694,22 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
         ),
     ):
         axes_names = ("p", "q", "r") if figno == 6 else ("φ", "θ", "ψ")
+        avg_s = 1.0  # s, moving mean that shows the estimate under its chatter
+        avg = max(1, round(avg_s / float(ro.t[1] - ro.t[0]))) if len(ro.t) > 1 else 1
         fig, axes = plt.subplots(3, n, figsize=(11.0, 7.5), sharex=True, squeeze=False)
         for i in range(n):
             for k in range(3):
                 ax = axes[k, i]
                 ax.plot(t, est[:last, i, k], color=colors[i], lw=0.8, label=f"estimate {sym}̂")
                 ax.plot(t, true[:last, i, k], "k--", lw=1.0, label=f"true {sym}")
+                ax.plot(
+                    t,
+                    _moving_mean(est[:last, i, k], avg),
+                    color="k",
+                    lw=0.8,
+                    alpha=0.7,
+                    label=f"{sym}̂, {avg_s:g} s moving mean",
+                )
                 mark_crash(ax)
                 ax.grid(alpha=0.3)
                 if i == 0:
@@ -682,6 +788,18 @@ def _robust_ylim(ax: Any, t: np.ndarray, *series: np.ndarray) -> None:
     ax.set_ylim(lo - pad, hi + pad)
 
 
+def _moving_mean(x: np.ndarray, width: int) -> np.ndarray:
+    """Trailing moving mean over ``width`` samples, skipping NaN (NaN where none is finite)."""
+    ok = np.isfinite(x)
+    c = np.cumsum(np.concatenate([[0.0], np.where(ok, x, 0.0)]))
+    m = np.cumsum(np.concatenate([[0], ok.astype(np.int64)]))
+    idx = np.arange(1, x.size + 1)
+    lo = np.maximum(idx - width, 0)
+    count = m[idx] - m[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (c[idx] - c[lo]) / np.maximum(count, 1), np.nan)
+
+
 def _row(cfg: Config, ro: Rollout) -> dict[str, Any]:
     row = {
         "gains": cfg.gains,
@@ -689,13 +807,31 @@ def _row(cfg: Config, ro: Rollout) -> dict[str, Any]:
         "derivative": cfg.derivative,
         "control_period": cfg.control_period,
         **ro.metrics(WINDOW),
+        **observer_errors(ro),
     }
     if cfg.plant == "ideal":
-        row["notes"] = (
-            "ideal plant: no attitude loop; observer_error_rms_attitude is the RMS of d' "
-            "(observer (30) not run) and peak_torque is 0"
-        )
+        row["notes"] = "ideal plant: no attitude loop, observer (30) not run, no torque"
     return row
+
+
+def observer_errors(ro: Rollout, window: float = WINDOW) -> dict[str, float | None]:
+    """RMS over the final window of ‖δ̂ − δ‖ and ‖d̂' − d'‖ (as ``Rollout.metrics``),
+    over the samples where estimate and truth are both logged.
+
+    ``Rollout.metrics`` returns None as soon as one sample in the window is
+    missing (the rollout does not log δ̂ at its final sample); these
+    ``*_logged`` values skip such samples instead. None if no sample is logged.
+    """
+    fin = metrics.final_window(ro.t, window)
+    out: dict[str, float | None] = {}
+    for key, est, true in (
+        ("observer_error_rms_position_logged", ro.delta_hat, ro.delta_true),
+        ("observer_error_rms_attitude_logged", ro.dprime_hat, ro.dprime_true),
+    ):
+        err = (est - true)[fin]
+        ok = np.all(np.isfinite(err.reshape(err.shape[0], -1)), axis=1)
+        out[key] = metrics.rms(err[ok]) if ok.any() else None
+    return out
 
 
 def _max_rate(t: np.ndarray, x: np.ndarray) -> float:
@@ -800,7 +936,9 @@ __all__ = [
     "attitude_gain_sweep",
     "configurations",
     "format_table",
+    "observer_accuracy",
     "observer_conditions",
+    "observer_errors",
     "plot_error_vs_time",
     "plot_rollout",
     "reproduce",
