@@ -24,9 +24,14 @@ POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
 
 
 def _core(env: Any) -> Any:
+    """The batched core behind an env, a vector env, or a core itself."""
+    from .envs.core import FormationCore
+
+    if isinstance(env, FormationCore):
+        return env
     core = getattr(getattr(env, "unwrapped", env), "core", None)
-    if core is None:
-        raise TypeError(f"{env!r} is not a quadformation env (no .core)")
+    if not isinstance(core, FormationCore):
+        raise TypeError(f"{env!r} is not a quadformation env or FormationCore")
     return core
 
 
@@ -95,6 +100,15 @@ class HoverPolicy:
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {a: self._action.copy() for a in observations}
+
+
+def combine_residual(expert_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
+    """The residual rule: ``clip(expert + scale·residual, −1, 1)`` (float32).
+
+    The clip keeps the sum inside the action box; it is the one deliberate
+    clipping of actions in the project (residual RL, ``envs.residual``).
+    """
+    return np.clip(expert_action + scale * residual, -1.0, 1.0).astype(np.float32)
 
 
 def make_policy(name: str, env: Any) -> Any:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..policies import ExpertPolicy
+from ..policies import ExpertPolicy, combine_residual
 
 
 class ResidualVecEnv(VecEnvWrapper):
@@ -44,7 +44,7 @@ class ResidualVecEnv(VecEnvWrapper):
         if not np.all(np.isfinite(residual)):
             raise ValueError("residual actions must be finite")
         base = self.expert_action()
-        self.venv.step_async(np.clip(base + self.scale * residual, -1.0, 1.0))
+        self.venv.step_async(combine_residual(base, residual, self.scale))
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, rew, dones, infos = self.venv.step_wait()

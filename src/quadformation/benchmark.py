@@ -1,0 +1,803 @@
+"""The policy benchmark: learned and analytic policies on the same, seeded tasks.
+
+``run_benchmark(["expert", "hover"], "stress", episodes=8, seed=0, out="bench")``
+runs every (scenario, policy) pair for ``episodes`` episodes *batched* on one
+:class:`~quadformation.envs.core.FormationCore` (``num_envs = episodes``; env k
+is reset with seed ``seed + k``, so every policy meets the same initial
+conditions, parameters and disturbances) and aggregates per-episode metrics
+into a mean and a 95 % confidence interval over the episodes.
+
+Every policy runs on the env's default arguments (``action_mode="acceleration"``,
+``inner_loop="finite_time"``, relative observations, team reward with unit
+formation and centroid weights, ``crash_penalty=10``), the same for every row.
+
+Policies
+--------
+``resolve_policy(spec, core)`` accepts
+
+* a name of :data:`quadformation.policies.POLICIES` (``expert``,
+  ``expert-no-observer``, ``linear-consensus``, ``hover``);
+* ``"residual-ppo"`` / ``"ppo"``: the shipped SB3 weights
+  (``residual_ppo.zip`` / ``ppo_scratch.zip``, see :func:`weights_path`);
+* a path to an SB3 PPO model file (``.zip``). A JSON file with the same stem
+  beside it (``model.zip`` → ``model.json``) describes the model::
+
+      {"kind": "residual", "scale": 0.2, "scenario": "paper", ...}
+
+  ``kind`` is ``"residual"`` (action = clip(expert + scale·π(o), −1, 1), the
+  expert being :class:`~quadformation.policies.ExpertPolicy` exactly as in
+  :mod:`quadformation.envs.residual`) or ``"policy"`` (action = π(o)); ``scale``
+  (> 0) is required for ``"residual"``. Optional keys: ``scenario`` (trained
+  on), ``action_mode`` and ``absolute_observations`` (checked against the
+  benchmark env: a mismatch raises), and free-form provenance (``command``,
+  ``seed``, ``timesteps``…). Without the JSON file the model is a plain policy;
+* an object with ``.reset(rows=None)`` and ``.act(obs_rows)``, used as is;
+* any callable ``obs_rows (R, obs_dim) float32 -> actions (R, A)`` in [-1, 1]
+  (rows env-major: env b, agent i is row ``b·n + i``); it is stateless.
+
+SB3 predictions are deterministic (``predict(..., deterministic=True)``, CPU).
+stable-baselines3 and torch are imported only when a model is loaded.
+
+Per-episode metrics (:data:`METRICS`; samples once per control period,
+including t = 0, up to and including the step at which the env ended)
+---------------------------------------------------------------------------
+=========================== ====== ==============================================
+key                         unit   definition
+=========================== ====== ==============================================
+return                      —      Σ over steps of the mean-over-agents reward
+convergence_time            s      T*: first time after which max(E_f, E_c) stays
+                                   below 0.05 m to the end (None if never, or if
+                                   the episode crashed); aggregated over the
+                                   episodes that converged
+converged_fraction          —      fraction of episodes with a T*
+formation_error_rms         m      RMS of E_f over the episode
+centroid_error_rms          m      RMS of E_c over the episode
+formation_error_rms_final   m      RMS of E_f over the last 10 s
+centroid_error_rms_final    m      RMS of E_c over the last 10 s
+control_effort              —      mean over steps and agents of ‖a_i‖² (the
+                                   normalised action, A components)
+peak_thrust                 N      max over steps and agents of the largest
+                                   thrust applied within a control period
+min_separation              m      min over samples of the distance between two
+                                   agents: every pair when n ≤ 20, the graph's
+                                   edges (``topology.edges()``) when n > 20
+                                   (O(E) instead of O(n²) per step; None for n=1)
+crashed                     0/1    the env terminated (tilt, bounds, ground,
+                                   collision, non-finite state)
+diverged                    0/1    crashed, or the RMS of max(E_f, E_c) over the
+                                   last 10 s ≥ ``metrics.DIVERGENCE_ERROR``
+=========================== ====== ==============================================
+
+Errors are RMS over the finite samples (a ``non_finite`` crash's last sample
+is left out; ``crashed`` records it). Episodes are not auto-reset: an env that
+ends is reset in place and ignored for the rest of the batch.
+
+Aggregation: per metric, over the episodes with a value, ``mean`` and
+``ci95 = mean ± t(0.975, m−1)·s/√m`` (Student t; scipy's quantile if installed,
+else a table for df 1…30 and 1.96 beyond). With one value the interval is
+``[mean, mean]``; with none, mean and interval are None.
+
+Outputs (``out`` directory)
+---------------------------
+``results.json`` (list of rows), ``results.csv``, ``results.md`` (headline
+table), ``plots/final_formation_error.png``, ``plots/return.png`` (bars per
+scenario with intervals) and ``plots/errors_<scenario>.png`` (E_f and E_c
+against time, mean over episodes, per policy). Deterministic: the same
+arguments give byte-identical ``results.json``. matplotlib (Agg, object API),
+tqdm, scipy, stable-baselines3 and torch are optional and imported lazily.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from . import metrics, world
+from .envs.core import CRASH_REASONS, FormationCore
+from .envs.vector import make_core
+from .policies import POLICIES, ExpertPolicy, combine_residual, make_policy
+from .scenario import Scenario, list_scenarios, load_scenario
+
+log = logging.getLogger(__name__)
+
+# -- constants -------------------------------------------------------------------------------
+CONVERGENCE_THRESHOLD = 0.05  # m, T* of the issue and of Rollout.metrics
+FINAL_WINDOW = 10.0  # s, the "last 10 s" window
+PAIRWISE_MAX_AGENTS = 20  # above: minimum separation over graph edges only
+
+#: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
+LEARNED_POLICIES = {"residual-ppo": "residual_ppo.zip", "ppo": "ppo_scratch.zip"}
+TRAINING_COMMAND = "python baselines/train_residual.py"
+MODEL_KINDS = ("residual", "policy")
+
+#: Scenario suites; "all" is filled from ``list_scenarios()`` when resolved.
+SUITES: dict[str, list[str]] = {
+    "paper": ["paper"],
+    # saturation, sensor noise, strong gusts, mass error, a larger team
+    "stress": ["saturation", "sensor_noise", "paper_gusts", "mass_error", "hexagon_ring"],
+    "all": list_scenarios(),
+}
+
+METRICS = (
+    "return",
+    "convergence_time",
+    "converged_fraction",
+    "formation_error_rms",
+    "centroid_error_rms",
+    "formation_error_rms_final",
+    "centroid_error_rms_final",
+    "control_effort",
+    "peak_thrust",
+    "min_separation",
+    "crashed",
+    "diverged",
+)
+
+# Headline columns of results.md: (metric, column title).
+HEADLINE = (
+    ("formation_error_rms", "RMS E_f (m)"),
+    ("centroid_error_rms", "RMS E_c (m)"),
+    ("formation_error_rms_final", "final-10s RMS E_f (m)"),
+    ("convergence_time", "T* (s) [converged]"),
+    ("return", "return"),
+    ("diverged", "crash/diverged"),
+)
+
+# Two-sided 95 % Student t quantiles t(0.975, df), df = 1..30.
+_T975 = (
+    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004,
+    2.262157, 2.228139, 2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905,
+    2.109816, 2.100922, 2.093024, 2.085963, 2.079614, 2.073873, 2.068658, 2.063899,
+    2.059539, 2.055529, 2.051831, 2.048407, 2.045230, 2.042272,
+)  # fmt: skip
+
+
+# -- policies --------------------------------------------------------------------------------
+class BatchPolicy(Protocol):
+    """What the harness drives: rows (B·n, obs_dim) in, actions (B·n, A) out."""
+
+    def reset(self, rows: np.ndarray | None = None) -> None: ...
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class CallablePolicy:
+    """A stateless callable ``obs_rows -> action_rows`` as a :class:`BatchPolicy`."""
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray]) -> None:
+        self.fn = fn
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Stateless."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.fn(obs), dtype=np.float32)
+
+
+class SB3Policy:
+    """An SB3 model, optionally as a residual on the expert.
+
+    ``act(o) = π(o)`` or, with ``scale``, ``clip(expert(o) + scale·π(o), −1, 1)``
+    (the rule of :class:`~quadformation.envs.residual.ResidualVecEnv`).
+    """
+
+    def __init__(self, model: Any, core: FormationCore, scale: float | None = None) -> None:
+        self.model = model
+        self.scale = scale
+        self.expert = ExpertPolicy(core) if scale is not None else None
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Clear the expert's observer state (residual models); π is feed-forward."""
+        if self.expert is not None:
+            self.expert.reset(rows)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        pi, _ = self.model.predict(obs, deterministic=True)
+        pi = np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
+        if self.expert is None:
+            return np.clip(pi, -1.0, 1.0)
+        return combine_residual(self.expert.act(obs), pi, self.scale)
+
+
+def weights_path(name: str) -> Path:
+    """The file of a shipped model (``"residual-ppo"`` or ``"ppo"``).
+
+    Looks in ``<package>/weights`` (installed) and then in the repository's
+    ``baselines/weights``; raises FileNotFoundError naming both and the
+    training command when neither holds it.
+    """
+    if name not in LEARNED_POLICIES:
+        raise ValueError(f"policy={name!r} is not one of {sorted(LEARNED_POLICIES)}")
+    fname = LEARNED_POLICIES[name]
+    here = Path(__file__).resolve().parent
+    candidates = [here / "weights" / fname, here.parents[1] / "baselines" / "weights" / fname]
+    for p in candidates:
+        if p.is_file():
+            return p
+    raise FileNotFoundError(
+        f"weights of policy {name!r} not found (looked for {[str(p) for p in candidates]}); "
+        f"train them with `{TRAINING_COMMAND}`"
+    )
+
+
+def read_model_metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata JSON beside an SB3 model (see the module docstring); ``{}`` if absent."""
+    meta_path = Path(path).with_suffix(".json")
+    if not meta_path.is_file():
+        return {"kind": "policy"}
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"model metadata {str(meta_path)!r} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"model metadata {str(meta_path)!r}: expected a JSON object")
+    kind = meta.get("kind", "policy")
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"model metadata {str(meta_path)!r}: kind={kind!r} not in {MODEL_KINDS}")
+    if kind == "residual":
+        scale = meta.get("scale")
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, int | float)
+            or not (math.isfinite(scale) and scale > 0)
+        ):
+            raise ValueError(
+                f"model metadata {str(meta_path)!r}: scale={scale!r}, expected a number > 0"
+            )
+    return {**meta, "kind": kind}
+
+
+def _load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> SB3Policy:
+    meta = read_model_metadata(path)
+    for key, have in (
+        ("action_mode", core.action_mode),
+        ("absolute_observations", core.layout.absolute),
+    ):
+        if key in meta and meta[key] != have:
+            raise ValueError(
+                f"model {str(path)!r} was trained with {key}={meta[key]!r}; the benchmark "
+                f"env has {key}={have!r}"
+            )
+    if cache is not None and path in cache:
+        model = cache[path]
+    else:
+        try:
+            from stable_baselines3 import PPO
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ImportError(
+                "SB3 policies need stable-baselines3: pip install 'quadformation[rl]'"
+            ) from exc
+        model = PPO.load(str(path), device="cpu")
+        if cache is not None:
+            cache[path] = model
+    shape = tuple(model.observation_space.shape)
+    if shape != (core.layout.size,):
+        raise ValueError(
+            f"model {str(path)!r} expects observations of shape {shape}; scenario "
+            f"{core.scenario.name!r} gives ({core.layout.size},) (another max in-degree "
+            "or action mode)"
+        )
+    scale = float(meta["scale"]) if meta["kind"] == "residual" else None
+    return SB3Policy(model, core, scale)
+
+
+def _allowed_policies() -> str:
+    return (
+        f"one of {[*POLICIES, *LEARNED_POLICIES]}, a path to an SB3 model (.zip), "
+        "or a callable obs_rows -> action_rows"
+    )
+
+
+def _model_file(spec: str | Path) -> Path | None:
+    """The model path a string spec names, None if it names no model."""
+    if isinstance(spec, str) and spec in LEARNED_POLICIES:
+        return weights_path(spec)
+    p = Path(spec)
+    if p.suffix == ".zip":
+        if not p.is_file():
+            raise FileNotFoundError(f"policy model file {str(p)!r} does not exist")
+        return p
+    return None
+
+
+def _check_policy_spec(spec: Any) -> None:
+    """Fail fast on a bad policy before any episode runs."""
+    if isinstance(spec, str | Path):
+        if isinstance(spec, str) and spec in POLICIES:
+            return
+        if _model_file(spec) is None:
+            raise ValueError(f"policy={str(spec)!r} is not {_allowed_policies()}")
+    elif not callable(spec) and not (hasattr(spec, "act") and hasattr(spec, "reset")):
+        raise TypeError(f"policy={spec!r} is not {_allowed_policies()}")
+
+
+def resolve_policy(
+    spec: Any, core: FormationCore, *, _cache: dict[Path, Any] | None = None
+) -> BatchPolicy:
+    """A policy for ``core`` with ``.reset(rows=None)`` and ``.act(obs_rows)``.
+
+    ``spec``: a name of ``POLICIES``, ``"residual-ppo"``, ``"ppo"``, a path to
+    an SB3 model file, an object with ``act``/``reset``, or a callable (see the
+    module docstring).
+    """
+    _check_policy_spec(spec)
+    if isinstance(spec, str) and spec in POLICIES:
+        return make_policy(spec, core)
+    if isinstance(spec, str | Path):
+        path = _model_file(spec)
+        assert path is not None  # _check_policy_spec
+        return _load_sb3(path, core, _cache)
+    if hasattr(spec, "act") and hasattr(spec, "reset"):
+        return spec
+    return CallablePolicy(spec)
+
+
+def _policy_label(spec: Any) -> str:
+    if isinstance(spec, str | Path):
+        return str(spec)
+    return str(getattr(spec, "__name__", type(spec).__name__))
+
+
+# -- scenarios -------------------------------------------------------------------------------
+def resolve_scenarios(scenarios: str | Sequence[str | Path | Scenario]) -> list[str | Scenario]:
+    """Suite names, comma-separated lists and sequences to a list of scenarios.
+
+    Names must be in ``list_scenarios()`` (or be a path to a ``.toml`` file);
+    an unknown name raises ValueError naming it, the scenarios and the suites.
+    """
+    if isinstance(scenarios, str | Path | Scenario):
+        scenarios = [scenarios]
+    available = list_scenarios()
+    out: list[str | Scenario] = []
+    for item in scenarios:
+        if isinstance(item, Scenario):
+            out.append(item)
+            continue
+        if isinstance(item, Path):
+            parts = [str(item)]
+        elif isinstance(item, str):
+            parts = [p.strip() for p in item.split(",") if p.strip()]
+        else:
+            raise TypeError(f"scenario={item!r}: expected a name, a path or a Scenario")
+        for name in parts:
+            if name in SUITES:
+                members = available if name == "all" else SUITES[name]
+                out.extend(m for m in members if m not in out)
+                continue
+            if name in available or (name.endswith(".toml") and Path(name).is_file()):
+                if name not in out:
+                    out.append(name)
+                continue
+            raise ValueError(
+                f"scenario={name!r} is not one of the scenarios {available} nor a suite "
+                f"{sorted(SUITES)} (or a path to a .toml file)"
+            )
+    if not out:
+        raise ValueError("no scenarios given")
+    return out
+
+
+def _scenario_label(sc: str | Scenario) -> str:
+    if isinstance(sc, Scenario):
+        return sc.name
+    return Path(sc).stem if sc.endswith(".toml") else sc
+
+
+# -- statistics ------------------------------------------------------------------------------
+def t_quantile_975(df: int) -> float:
+    """t(0.975, df): scipy if installed, else the table (df ≤ 30) or 1.96."""
+    if df < 1:
+        raise ValueError(f"df={df!r}: expected a whole number >= 1")
+    try:
+        from scipy import stats
+    except ImportError:
+        return _T975[df - 1] if df <= len(_T975) else 1.96
+    return float(stats.t.ppf(0.975, df))
+
+
+def summarize(values: Iterable[float | None]) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi]}`` over the values that are not None (see module doc)."""
+    v = np.array([x for x in values if x is not None], dtype=np.float64)
+    if v.size == 0:
+        return {"mean": None, "ci95": [None, None]}
+    mean = float(v.mean())
+    if v.size == 1:
+        return {"mean": mean, "ci95": [mean, mean]}
+    half = t_quantile_975(v.size - 1) * float(v.std(ddof=1)) / math.sqrt(v.size)
+    return {"mean": mean, "ci95": [mean - half, mean + half]}
+
+
+# -- episodes --------------------------------------------------------------------------------
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _min_pair_distance(p: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(B,) min over ``pairs`` (P, 2) of ‖p_i − p_j‖ for positions (B, n, 3)."""
+    d = p[:, pairs[:, 0]] - p[:, pairs[:, 1]]
+    return np.sqrt(np.einsum("bpk,bpk->bp", d, d).min(axis=1))
+
+
+@dataclass
+class EpisodeBatch:
+    """Logs of one batch of episodes: errors over time (T+1, B), NaN after each end."""
+
+    t: np.ndarray
+    formation_error: np.ndarray
+    centroid_error: np.ndarray
+    episodes: list[dict[str, Any]]
+
+
+def run_episodes(
+    policy: BatchPolicy, core: FormationCore, seed: int, *, window: float = FINAL_WINDOW
+) -> EpisodeBatch:
+    """Run one episode in each of the core's envs (env k seeded ``seed + k``).
+
+    Steps the whole batch until every env has terminated or been truncated once;
+    an env that ends is reset in place (so its state stays finite) and ignored.
+    """
+    sc = core.scenario
+    B, n, A = core.batch, core.n_agents, core.actions.dim
+    T = core.max_cycles
+    dt = sc.time.control_period
+    if n < 2:
+        pairs = np.zeros((0, 2), dtype=np.int64)
+    elif n <= PAIRWISE_MAX_AGENTS:
+        pairs = np.stack(np.triu_indices(n, 1), axis=1)
+    else:
+        pairs = sc.topology.edges()
+    ef = np.full((T + 1, B), np.nan)
+    ec = np.full((T + 1, B), np.nan)
+    obs = core.reset(seed=seed)
+    policy.reset()
+    s = core.state
+    assert s is not None
+    ef[0], ec[0] = world.team_errors(s, sc)
+    alive = np.ones(B, dtype=bool)
+    steps = np.zeros(B, dtype=np.int64)
+    ret = np.zeros(B)
+    effort = np.zeros(B)
+    peak = np.full(B, -np.inf)
+    min_sep = np.full(B, np.inf)
+    if pairs.size:
+        min_sep = np.fmin(min_sep, _min_pair_distance(s.x[..., 0:3], pairs))
+    reason = np.zeros(B, dtype=np.int64)
+    for k in range(T):
+        a = np.asarray(policy.act(obs.reshape(B * n, -1)), dtype=np.float32)
+        if a.shape != (B * n, A):
+            raise ValueError(f"policy returned actions of shape {a.shape}; expected {(B * n, A)}")
+        a = a.reshape(B, n, A)
+        obs, rew, term, trunc, info = core.step(a)
+        m = alive
+        ret[m] += rew.mean(axis=1)[m]
+        effort[m] += np.einsum("bia,bia->bi", a, a, dtype=np.float64).mean(axis=1)[m]
+        peak[m] = np.fmax(peak[m], s.peak[m, :, 0].max(axis=1))
+        ef[k + 1, m] = info["formation_error"][m]
+        ec[k + 1, m] = info["centroid_error"][m]
+        if pairs.size:
+            min_sep[m] = np.fmin(min_sep[m], _min_pair_distance(s.x[m, :, 0:3], pairs))
+        steps[m] += 1
+        ended = m & (term | trunc)
+        reason[ended] = info["crash_reason"][ended]
+        alive = m & ~ended
+        if not alive.any():
+            break
+        if ended.any():
+            rows = np.flatnonzero(ended)
+            core.reset_rows(rows)
+            policy.reset((rows[:, None] * n + np.arange(n)).reshape(-1))
+            obs[rows] = core.observe(rows)
+    t = np.arange(T + 1) * dt
+    episodes = [
+        _episode_metrics(
+            t[: steps[b] + 1],
+            ef[: steps[b] + 1, b],
+            ec[: steps[b] + 1, b],
+            window=window,
+            seed=seed + b,
+            steps=int(steps[b]),
+            ret=float(ret[b]),
+            effort=float(effort[b] / max(1, steps[b])),
+            peak=float(peak[b]),
+            min_sep=float(min_sep[b]) if pairs.size else math.inf,
+            reason=int(reason[b]),
+        )
+        for b in range(B)
+    ]
+    return EpisodeBatch(t, ef, ec, episodes)
+
+
+def _episode_metrics(
+    t: np.ndarray,
+    ef: np.ndarray,
+    ec: np.ndarray,
+    *,
+    window: float,
+    seed: int,
+    steps: int,
+    ret: float,
+    effort: float,
+    peak: float,
+    min_sep: float,
+    reason: int,
+) -> dict[str, Any]:
+    err = np.maximum(ef, ec)
+    ok = np.isfinite(err)
+    fin = metrics.final_window(t, window) & ok
+    crashed = reason > 0
+    steady = metrics.rms(err, fin) if fin.any() else math.inf
+    t_star = None if crashed else metrics.convergence_time(t, err, CONVERGENCE_THRESHOLD)
+    return {
+        "seed": seed,
+        "steps": steps,
+        "crash_reason": CRASH_REASONS[reason],
+        "return": _finite(ret),
+        "convergence_time": t_star,
+        "converged_fraction": float(t_star is not None),
+        "formation_error_rms": _finite(metrics.rms(ef, ok)) if ok.any() else None,
+        "centroid_error_rms": _finite(metrics.rms(ec, ok)) if ok.any() else None,
+        "formation_error_rms_final": _finite(metrics.rms(ef, fin)) if fin.any() else None,
+        "centroid_error_rms_final": _finite(metrics.rms(ec, fin)) if fin.any() else None,
+        "control_effort": _finite(effort),
+        "peak_thrust": _finite(peak),
+        "min_separation": _finite(min_sep),
+        "crashed": float(crashed),
+        "diverged": float(crashed or not steady < metrics.DIVERGENCE_ERROR),
+    }
+
+
+# -- the harness -----------------------------------------------------------------------------
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, desc="benchmark", unit="pair")
+
+
+def _curve_mean(x: np.ndarray) -> np.ndarray:
+    """Mean over episodes (axis 1) of the finite entries; NaN where there are none."""
+    ok = np.isfinite(x)
+    total = np.where(ok, x, 0.0).sum(axis=1)
+    count = ok.sum(axis=1)
+    return np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0)
+
+
+def run_benchmark(
+    policies: Sequence[Any] | Mapping[str, Any],
+    scenarios: str | Sequence[str | Path | Scenario],
+    *,
+    episodes: int = 8,
+    seed: int = 0,
+    out: str | Path | None = None,
+    progress: bool = True,
+    overrides: Mapping[str, Any] | None = None,
+    plots: bool = True,
+) -> list[dict[str, Any]]:
+    """Benchmark ``policies`` on ``scenarios``; returns one row per (scenario, policy).
+
+    Args:
+        policies: policy specs (see :func:`resolve_policy`), or a mapping
+            label -> spec. Labels are the spec strings, or a callable's ``__name__``.
+        scenarios: a suite name (``SUITES``), scenario names, a comma-separated
+            string of either, ``.toml`` paths or ``Scenario`` objects.
+        episodes: episodes per pair, run batched (``num_envs = episodes``).
+        seed: episode k of every pair is seeded ``seed + k``.
+        out: directory for results.json/.csv/.md and plots/ (None: write nothing).
+        progress: a tqdm bar over the pairs (none if tqdm is missing).
+        overrides: scenario sections merged into every scenario, e.g.
+            ``{"time": {"duration": 5.0}}``.
+        plots: draw the plots into ``out/plots`` (needs matplotlib).
+
+    Rows: ``{"policy", "scenario", "episodes", "seed", "n_agents", "duration",
+    <metric>: {"mean", "ci95": [lo, hi]} for each of METRICS, "per_episode": [...]}``.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r}: expected a whole number >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed={seed!r}: expected a whole number >= 0")
+    if isinstance(policies, Mapping):
+        labelled = [(str(k), v) for k, v in policies.items()]
+    elif isinstance(policies, str | Path) or callable(policies):
+        labelled = [(_policy_label(policies), policies)]
+    else:
+        labelled = [(_policy_label(p), p) for p in policies]
+    if not labelled:
+        raise ValueError("no policies given")
+    labels = [lab for lab, _ in labelled]
+    dup = sorted({lab for lab in labels if labels.count(lab) > 1})
+    if dup:
+        raise ValueError(f"policy labels {dup} repeat; pass a mapping label -> policy")
+    for _, spec in labelled:
+        _check_policy_spec(spec)
+    scs = resolve_scenarios(scenarios)
+    over = dict(overrides or {})
+
+    rows: list[dict[str, Any]] = []
+    curves: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    cache: dict[Path, Any] = {}
+    bar = _progress(len(scs) * len(labelled), progress)
+    try:
+        for sc_spec in scs:
+            sc = load_scenario(sc_spec, **over) if over else load_scenario(sc_spec)
+            sc_label = _scenario_label(sc_spec)
+            for label, spec in labelled:
+                if bar is not None:
+                    bar.set_postfix_str(f"{label} @ {sc_label}")
+                else:
+                    log.info("benchmark: %s on %s", label, sc_label)
+                core = make_core(sc, episodes)
+                policy = resolve_policy(spec, core, _cache=cache)
+                batch = run_episodes(policy, core, seed)
+                row: dict[str, Any] = {
+                    "policy": label,
+                    "scenario": sc_label,
+                    "episodes": episodes,
+                    "seed": seed,
+                    "n_agents": sc.n_agents,
+                    "duration": sc.time.duration,
+                }
+                for key in METRICS:
+                    row[key] = summarize(ep[key] for ep in batch.episodes)
+                row["per_episode"] = batch.episodes
+                rows.append(row)
+                curves[(sc_label, label)] = (
+                    batch.t,
+                    _curve_mean(batch.formation_error),
+                    _curve_mean(batch.centroid_error),
+                )
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    if out is not None:
+        write_results(rows, out)
+        if plots:
+            write_plots(rows, curves, Path(out) / "plots")
+    return rows
+
+
+# -- outputs ---------------------------------------------------------------------------------
+def write_results(rows: Sequence[Mapping[str, Any]], out: str | Path) -> None:
+    """results.json, results.csv and results.md in ``out`` (created if needed)."""
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "results.json").write_text(json.dumps(list(rows), indent=2, allow_nan=False) + "\n")
+    with (d / "results.csv").open("w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        head = ["policy", "scenario", "episodes", "seed"]
+        for key in METRICS:
+            head += [f"{key}_mean", f"{key}_ci95_lo", f"{key}_ci95_hi"]
+        w.writerow(head)
+        for r in rows:
+            line = [r["policy"], r["scenario"], r["episodes"], r["seed"]]
+            for key in METRICS:
+                lo, hi = r[key]["ci95"]
+                line += ["" if v is None else repr(v) for v in (r[key]["mean"], lo, hi)]
+            w.writerow(line)
+    (d / "results.md").write_text(markdown_table(rows))
+
+
+def _pm(stat: Mapping[str, Any]) -> str:
+    mean, (lo, hi) = stat["mean"], stat["ci95"]
+    if mean is None:
+        return "—"
+    half = (hi - lo) / 2
+    # identical episodes (a scenario without randomisation) leave round-off only
+    half = 0.0 if half <= 1e-12 * max(1.0, abs(mean)) else half
+    return f"{mean:.3g} ± {half:.2g}"
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The headline table: mean ± 95 % half-width per (scenario, policy)."""
+    titles = ["scenario", "policy", *(title for _, title in HEADLINE)]
+    lines = ["| " + " | ".join(titles) + " |", "|" + "---|" * len(titles)]
+    for r in rows:
+        cells = [r["scenario"], r["policy"]]
+        for key, _ in HEADLINE:
+            if key == "convergence_time":
+                k = round(r["converged_fraction"]["mean"] * r["episodes"])
+                cells.append(f"{_pm(r[key])} [{k}/{r['episodes']}]")
+            elif key == "diverged":
+                k = round(r[key]["mean"] * r["episodes"])
+                cells.append(f"{k}/{r['episodes']}")
+            else:
+                cells.append(_pm(r[key]))
+        lines.append("| " + " | ".join(cells) + " |")
+    note = (
+        f"\nmean ± half-width of the 95 % t-interval over episodes (seeds "
+        f"{rows[0]['seed']}…{rows[0]['seed'] + rows[0]['episodes'] - 1}); T* over converged "
+        "episodes [converged/episodes]; crash/diverged: episodes that crashed or whose "
+        f"final-10s RMS max(E_f, E_c) ≥ {metrics.DIVERGENCE_ERROR} m.\n"
+        if rows
+        else ""
+    )
+    return "\n".join(lines) + "\n" + note
+
+
+def write_plots(
+    rows: Sequence[Mapping[str, Any]],
+    curves: Mapping[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    directory: str | Path,
+    dpi: int = 110,
+) -> list[Path]:
+    """Bar charts with intervals and error-vs-time curves, as PNGs in ``directory``."""
+    from matplotlib.figure import Figure
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    scen = list(dict.fromkeys(r["scenario"] for r in rows))
+    pols = list(dict.fromkeys(r["policy"] for r in rows))
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    written = []
+    for key, ylabel, fname in (
+        ("formation_error_rms_final", "final-10s RMS formation error (m)", "final_formation_error"),
+        ("return", "return", "return"),
+    ):
+        fig = Figure(figsize=(max(5.0, 2.0 + 1.1 * len(scen)), 3.6))
+        ax = fig.add_subplot()
+        width = 0.8 / len(pols)
+        for j, pol in enumerate(pols):
+            x, y, lo, hi = [], [], [], []
+            for i, s in enumerate(scen):
+                r = by.get((s, pol))
+                if r is None or r[key]["mean"] is None:
+                    continue
+                m, (a, b) = r[key]["mean"], r[key]["ci95"]
+                x.append(i - 0.4 + (j + 0.5) * width)
+                y.append(m)
+                lo.append(m - a)
+                hi.append(b - m)
+            if x:
+                ax.bar(x, y, width, yerr=[lo, hi], capsize=3, label=pol)
+        ax.set_xticks(range(len(scen)), scen, rotation=20, ha="right")
+        ax.set_ylabel(ylabel)
+        # policies differ by orders of magnitude (hover vs the expert): log axes
+        heights = np.abs([b.get_height() for b in ax.patches])
+        if heights.size and heights.min() > 0 and heights.max() > 100 * heights.min():
+            ax.set_yscale("log" if key != "return" else "symlog")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
+        fig.tight_layout()
+        p = d / f"{fname}.png"
+        fig.savefig(p, dpi=dpi)
+        written.append(p)
+    for s in scen:
+        fig = Figure(figsize=(8.0, 3.4))
+        axes = fig.subplots(1, 2, sharex=True)
+        for pol in pols:
+            if (s, pol) not in curves:
+                continue
+            t, e_f, e_c = curves[(s, pol)]
+            for ax, e in zip(axes, (e_f, e_c), strict=True):
+                ax.plot(t, e, label=pol, linewidth=1.0)
+        for ax, title in zip(
+            axes, ("formation error E_f (m)", "centroid error E_c (m)"), strict=True
+        ):
+            lines = [ln.get_ydata() for ln in ax.get_lines()]
+            data = np.concatenate(lines) if lines else np.zeros(0)
+            if data.size and np.all(data[np.isfinite(data)] > 0):
+                ax.set_yscale("log")
+            ax.axhline(CONVERGENCE_THRESHOLD, color="0.5", linestyle=":", linewidth=0.8)
+            ax.set_title(title, fontsize="medium")
+            ax.set_xlabel("t (s)")
+        if axes[0].get_legend_handles_labels()[0]:
+            axes[0].legend(fontsize="small")
+        fig.suptitle(f"{s}: mean over episodes", fontsize="medium")
+        fig.tight_layout()
+        p = d / f"errors_{s}.png"
+        fig.savefig(p, dpi=dpi)
+        written.append(p)
+    return written

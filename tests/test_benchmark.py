@@ -1,0 +1,290 @@
+"""The policy benchmark harness: files, rows, statistics, determinism, policy resolution."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadformation import benchmark as bm
+from quadformation import list_scenarios
+from quadformation.envs.vector import make_core
+from quadformation.policies import POLICIES, ExpertPolicy
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SHORT = {"time": {"duration": 5.0}}
+SCENARIOS = "paper,sensor_noise"  # sensor_noise draws per-seed noise: determinism bites
+EPISODES = 3
+ROW_KEYS = {"policy", "scenario", "episodes", "seed", "n_agents", "duration", "per_episode"}
+
+
+def run(out: Path | None, policies=("expert", "hover"), scenarios=SCENARIOS, **kw):
+    kw.setdefault("episodes", EPISODES)
+    kw.setdefault("overrides", SHORT)
+    kw.setdefault("progress", False)
+    if not isinstance(policies, dict):
+        policies = list(policies)
+    return bm.run_benchmark(policies, scenarios, seed=0, out=out, **kw)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], Path]:
+    out = tmp_path_factory.mktemp("bench")
+    return run(out, progress=True), out
+
+
+def by(rows: list[dict], policy: str, scenario: str) -> dict:
+    return next(r for r in rows if r["policy"] == policy and r["scenario"] == scenario)
+
+
+# -- the small run ---------------------------------------------------------------------------
+def test_writes_every_file(small: tuple[list[dict], Path]) -> None:
+    rows, out = small
+    for name in ("results.json", "results.csv", "results.md"):
+        assert (out / name).is_file(), name
+    pngs = ["final_formation_error", "return", "errors_paper", "errors_sensor_noise"]
+    for name in pngs:
+        assert (out / "plots" / f"{name}.png").read_bytes()[:8] == PNG_MAGIC, name
+    assert json.loads((out / "results.json").read_text()) == rows
+    with (out / "results.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert [(r["policy"], r["scenario"]) for r in table] == [
+        (r["policy"], r["scenario"]) for r in rows
+    ]
+    assert float(table[0]["formation_error_rms_mean"]) == rows[0]["formation_error_rms"]["mean"]
+    md = (out / "results.md").read_text().splitlines()
+    assert md[0].startswith("| scenario | policy |")
+    assert len([ln for ln in md if ln.startswith("| paper") or ln.startswith("| sensor")]) == 4
+
+
+def test_rows_have_the_documented_keys(small: tuple[list[dict], Path]) -> None:
+    rows, _ = small
+    assert [(r["scenario"], r["policy"]) for r in rows] == [
+        (s, p) for s in ("paper", "sensor_noise") for p in ("expert", "hover")
+    ]
+    for r in rows:
+        assert set(r) == ROW_KEYS | set(bm.METRICS)
+        assert r["episodes"] == EPISODES and len(r["per_episode"]) == EPISODES
+        assert [ep["seed"] for ep in r["per_episode"]] == list(range(EPISODES))
+        for key in bm.METRICS:
+            assert set(r[key]) == {"mean", "ci95"} and len(r[key]["ci95"]) == 2
+
+
+def test_intervals_contain_the_means(small: tuple[list[dict], Path]) -> None:
+    rows, _ = small
+    checked = 0
+    for r in rows:
+        for key in bm.METRICS:
+            mean, (lo, hi) = r[key]["mean"], r[key]["ci95"]
+            if mean is None:
+                assert lo is None and hi is None
+                continue
+            assert lo <= mean + 1e-12 * max(1.0, abs(mean)) and mean <= hi + 1e-12 * max(
+                1.0, abs(mean)
+            ), (r["policy"], r["scenario"], key)
+            checked += 1
+    assert checked > 30
+    # sensor noise varies across seeds: a real interval
+    lo, hi = by(rows, "expert", "sensor_noise")["formation_error_rms"]["ci95"]
+    assert hi - lo > 0
+
+
+def test_expert_beats_hover(small: tuple[list[dict], Path]) -> None:
+    rows, _ = small
+    for s in ("paper", "sensor_noise"):
+        key = "formation_error_rms_final"
+        assert by(rows, "expert", s)[key]["mean"] < 0.6 * by(rows, "hover", s)[key]["mean"]
+        assert by(rows, "expert", s)["return"]["mean"] > by(rows, "hover", s)["return"]["mean"]
+    assert by(rows, "hover", "paper")["control_effort"]["mean"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_deterministic(small: tuple[list[dict], Path], tmp_path: Path) -> None:
+    _, out = small
+    run(tmp_path, plots=False)
+    assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    assert (tmp_path / "results.md").read_bytes() == (out / "results.md").read_bytes()
+
+
+# -- errors ----------------------------------------------------------------------------------
+def test_unknown_policy_names_it_and_the_allowed_ones() -> None:
+    with pytest.raises(ValueError, match=r"policy='expertt'.*'expert'.*'linear-consensus'"):
+        run(None, policies=["expert", "expertt"], scenarios="paper")
+    with pytest.raises(TypeError, match="policy=42"):
+        run(None, policies=[42], scenarios="paper")
+
+
+def test_unknown_scenario_names_it_and_the_available_ones() -> None:
+    with pytest.raises(ValueError, match=r"scenario='papr'.*'paper'.*'stress'"):
+        run(None, scenarios="paper,papr")
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="episodes=0"):
+        run(None, scenarios="paper", episodes=0)
+    with pytest.raises(ValueError, match="repeat"):
+        run(None, policies=["hover", "hover"], scenarios="paper")
+    with pytest.raises(FileNotFoundError, match=r"missing\.zip"):
+        run(None, policies=["missing.zip"], scenarios="paper")
+
+
+# -- policies --------------------------------------------------------------------------------
+def zero_acceleration(obs: np.ndarray) -> np.ndarray:
+    return np.zeros((obs.shape[0], 3), dtype=np.float32)
+
+
+def test_callable_policy(small: tuple[list[dict], Path]) -> None:
+    rows, _ = small
+    got = run(None, policies=[zero_acceleration], scenarios="paper", plots=False)
+    assert got[0]["policy"] == "zero_acceleration"
+    hover = by(rows, "hover", "paper")
+    # zero acceleration is the hover command in acceleration mode
+    for key in ("formation_error_rms", "return", "min_separation"):
+        assert got[0][key]["mean"] == pytest.approx(hover[key]["mean"], rel=1e-9)
+    named = run(None, policies={"zero": zero_acceleration}, scenarios="paper", plots=False)
+    assert named[0]["policy"] == "zero"
+
+
+def test_analytic_names_resolve() -> None:
+    core = make_core("paper", 2)
+    for name in POLICIES:
+        pol = bm.resolve_policy(name, core)
+        obs = core.reset(seed=0).reshape(-1, core.layout.size)
+        pol.reset()
+        a = pol.act(obs)
+        assert a.shape == (6, core.actions.dim) and np.all(np.abs(a) <= 1.0)
+
+
+def test_crashed_episode_is_frozen_and_others_unaffected() -> None:
+    n = 3
+
+    def climb_env0(obs: np.ndarray) -> np.ndarray:
+        a = np.zeros((obs.shape[0], 3), dtype=np.float32)
+        a[:n, 2] = 1.0  # env 0 climbs at full acceleration until out of bounds
+        return a
+
+    core = make_core("paper", 3, **SHORT)
+    batch = bm.run_episodes(bm.CallablePolicy(climb_env0), core, seed=0)
+    hover = bm.run_episodes(bm.resolve_policy("hover", core), core, seed=0)
+    e0 = batch.episodes[0]
+    assert e0["crash_reason"] == "out_of_bounds" and e0["crashed"] == 1.0
+    assert e0["diverged"] == 1.0 and e0["convergence_time"] is None
+    assert e0["steps"] < core.max_cycles
+    assert np.all(np.isnan(batch.formation_error[e0["steps"] + 1 :, 0]))
+    for b in (1, 2):
+        assert batch.episodes[b]["steps"] == core.max_cycles
+        got, want = batch.episodes[b], hover.episodes[b]
+        assert got.keys() == want.keys()
+        for key, v in want.items():
+            assert got[key] == (pytest.approx(v, rel=1e-9) if isinstance(v, float) else v), key
+
+
+def test_min_separation_uses_edges_for_large_teams() -> None:
+    assert bm.PAIRWISE_MAX_AGENTS == 20
+    core = make_core("random_50", 1, time={"duration": 0.02})
+    ep = bm.run_episodes(bm.resolve_policy("hover", core), core, seed=0).episodes[0]
+    p = core.state.x[0, :, 0:3]  # after 2 hover steps, near the initial positions
+    e = core.scenario.topology.edges()
+    along_edges = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=-1).min()
+    assert ep["min_separation"] == pytest.approx(along_edges, rel=0.05)
+
+
+# -- SB3 models ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sb3_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from quadformation import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("paper", 1)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu")
+    path = tmp_path_factory.mktemp("models") / "tiny.zip"
+    model.save(path)
+    return path
+
+
+def test_sb3_residual_model(sb3_model: Path, tmp_path: Path) -> None:
+    import shutil
+
+    residual = tmp_path / "res.zip"
+    shutil.copy(sb3_model, residual)
+    residual.with_suffix(".json").write_text(
+        json.dumps({"kind": "residual", "scale": 0.2, "scenario": "paper"})
+    )
+    core = make_core("paper", 2)
+    pol = bm.resolve_policy(str(residual), core)
+    plain = bm.resolve_policy(sb3_model, core)
+    expert = ExpertPolicy(core)
+    obs = core.reset(seed=0).reshape(-1, core.layout.size)
+    pol.reset()
+    expert.reset()
+    pi = plain.act(obs)
+    want = np.clip(expert.act(obs) + 0.2 * pi, -1.0, 1.0)
+    np.testing.assert_allclose(pol.act(obs), want, atol=1e-6)
+    assert pi.shape == (6, 3) and np.all(np.abs(pi) <= 1.0)
+    # and through the harness, by path
+    rows = run(None, policies=[str(residual)], scenarios="paper", episodes=2, plots=False)
+    assert rows[0]["policy"] == str(residual) and rows[0]["return"]["mean"] is not None
+
+
+def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
+    import shutil
+
+    bad = tmp_path / "bad.zip"
+    shutil.copy(sb3_model, bad)
+    core = make_core("paper", 1)
+    for meta, match in (
+        ({"kind": "magic"}, "kind='magic'"),
+        ({"kind": "residual"}, "scale=None"),
+        ({"kind": "residual", "scale": -1}, "scale=-1"),
+        ({"kind": "policy", "action_mode": "thrust_torque"}, "action_mode='thrust_torque'"),
+    ):
+        bad.with_suffix(".json").write_text(json.dumps(meta))
+        with pytest.raises(ValueError, match=match):
+            bm.resolve_policy(bad, core)
+    bad.with_suffix(".json").unlink()
+    star = make_core("star_10", 1)  # the hub's in-degree: another observation size
+    with pytest.raises(ValueError, match="observations of shape"):
+        bm.resolve_policy(bad, star)
+
+
+def test_weights_path() -> None:
+    for name in bm.LEARNED_POLICIES:
+        try:
+            p = bm.weights_path(name)
+        except FileNotFoundError as exc:
+            assert bm.LEARNED_POLICIES[name] in str(exc) and "train_residual.py" in str(exc)
+        else:
+            assert p.is_file() and p.name == bm.LEARNED_POLICIES[name]
+    with pytest.raises(ValueError, match="'expert'"):
+        bm.weights_path("expert")
+
+
+# -- suites and statistics -------------------------------------------------------------------
+def test_suites() -> None:
+    available = list_scenarios()
+    assert bm.resolve_scenarios("paper") == ["paper"]
+    assert bm.resolve_scenarios("all") == available
+    stress = bm.resolve_scenarios("stress")
+    assert stress == bm.SUITES["stress"] and set(stress) <= set(available)
+    assert bm.resolve_scenarios("paper, stress,paper") == ["paper", *stress]
+    assert bm.resolve_scenarios(["wind", "paper"]) == ["wind", "paper"]
+
+
+def test_summarize_and_t_quantiles(monkeypatch: pytest.MonkeyPatch) -> None:
+    s = bm.summarize([1.0, 2.0, 3.0, None])
+    half = 4.302653 * 1.0 / math.sqrt(3)
+    assert s["mean"] == 2.0
+    assert s["ci95"] == pytest.approx([2.0 - half, 2.0 + half], rel=1e-6)
+    assert bm.summarize([None]) == {"mean": None, "ci95": [None, None]}
+    assert bm.summarize([5.0]) == {"mean": 5.0, "ci95": [5.0, 5.0]}
+    with_scipy = [bm.t_quantile_975(df) for df in (1, 7, 30)]
+    monkeypatch.setitem(sys.modules, "scipy", None)  # import fails: the table
+    table = [bm.t_quantile_975(df) for df in (1, 7, 30)]
+    assert table == pytest.approx(with_scipy, rel=1e-6)
+    assert bm.t_quantile_975(31) == 1.96
