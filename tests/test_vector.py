@@ -43,7 +43,8 @@ def test_env_k_of_a_batch_steps_like_a_single_env(scenario: str) -> None:
             obs, _ = env.reset()
             single[-1] = np.stack([obs[a] for a in env.possible_agents])
         for k in range(steps + 1):
-            np.testing.assert_array_equal(vec_obs[k][b * n : (b + 1) * n], single[k], err_msg=f"{k}")
+            rows = slice(b * n, (b + 1) * n)
+            np.testing.assert_array_equal(vec_obs[k][rows], single[k], err_msg=f"step {k}")
 
 
 def test_sb3_vecenv_contract() -> None:
@@ -52,7 +53,7 @@ def test_sb3_vecenv_contract() -> None:
     obs = vec.reset()
     assert obs.shape == (6, vec.observation_space.shape[0]) and obs.dtype == np.float32
     zeros = np.zeros((6, 3), np.float32)
-    for k in range(50):
+    for _ in range(50):
         obs, rew, dones, infos = vec.step(zeros)
         assert rew.shape == (6,) and dones.shape == (6,)
         assert all("TimeLimit.truncated" in i for i in infos)
@@ -89,7 +90,7 @@ def test_gymnasium_vector_same_step_autoreset() -> None:
     obs, _ = vec.reset(seed=4)
     acts = np.zeros((3, 9), np.float32)
     for _ in range(50):
-        obs, rew, term, trunc, infos = vec.step(acts)
+        obs, _, term, trunc, infos = vec.step(acts)
     assert trunc.all() and not term.any()
     assert infos["_final_obs"].all()
     final = np.stack(infos["final_obs"])
