@@ -394,7 +394,7 @@ def format_observer_accuracy(
         "max |mean error|",
         "note",
     )
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines = _md_head(cols)
     for r in rows:
         note = (
             "diverged"
@@ -410,9 +410,9 @@ def format_observer_accuracy(
             _num(r["max_bias"]),
             note,
         ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_md_row(cells))
     note = (
-        f"\nPer-component values (m/s² for δ, rad/s² for d') over the final {WINDOW:g} s."
+        f"\n\nPer-component values (m/s² for δ, rad/s² for d') over the final {WINDOW:g} s."
         " Per-step resolution: λ2·Tc for the position observer (20), ρ2·h (physics step h)"
         " for the attitude observer (30).\n"
     )
@@ -422,10 +422,7 @@ def format_observer_accuracy(
 # ------------------------------------------------------------------- tables
 def format_table(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = None) -> str:
     """The grid as a markdown table (None as "—", convergence never reached as "never")."""
-    lines = [
-        "| " + " | ".join(TABLE_COLUMNS) + " |",
-        "|" + "|".join("---" for _ in TABLE_COLUMNS) + "|",
-    ]
+    lines = _md_head(TABLE_COLUMNS)
     for r in rows:
         ideal = r["plant"] == "ideal"
         cells = [
@@ -437,15 +434,15 @@ def format_table(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = N
             _time(r["convergence_time_1cm"]),
             _num(r["formation_error_rms_final"]),
             _num(r["centroid_error_rms_final"]),
-            _num(r.get("observer_error_rms_position_logged")),
-            "n/a" if ideal else _num(r.get("observer_error_rms_attitude_logged")),
+            _num(r["observer_error_rms_position"]),
+            "n/a" if ideal else _num(r["observer_error_rms_attitude"]),
             _num(r["peak_thrust"]),
             _num(r["peak_tilt_deg"], 3),
             "n/a" if ideal else _num(r["peak_torque"]),
             _num(r["min_separation"]),
             _status(r),
         ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_md_row(cells))
     return _header(meta, "Reproduction grid") + "\n".join(lines) + "\n" + _TABLE_NOTES
 
 
@@ -453,8 +450,8 @@ _TABLE_NOTES = f"""
 T*: first time after which max(E_f, E_c) stays below 5 cm / 1 cm to the end
 ("never": not below at the end, or the run crashed). RMS over the final
 {WINDOW:g} s; E_f formation error, E_c centroid error (m). Observer errors: RMS over
-the final window of ‖δ̂ − δ‖ (m/s², all agents and axes) and ‖d̂' − d'‖ (rad/s²),
-over the samples where the rollout logged both (`*_logged` in metrics.json).
+the final window of ‖δ̂ − δ‖ (m/s², all agents and axes) and ‖d̂' − d'‖ (rad/s²)
+over the samples with an estimate.
 peak |τ| is the largest rotor-force difference τ of (32) (N). Ideal plant: no
 attitude loop, so no attitude observer and no torque ("n/a"). Diverged: crashed,
 non-finite, or steady error above {metrics.DIVERGENCE_ERROR:g} m; for a crashed run
@@ -478,7 +475,7 @@ def format_gain_sweep(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | Non
         "peak |τ|",
         "diverged / crash reason",
     )
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines = _md_head(cols)
     for r in rows:
         cells = [
             f"{r['a_p']:g}",
@@ -494,13 +491,13 @@ def format_gain_sweep(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | Non
             _num(r["peak_torque"]),
             _status(r),
         ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_md_row(cells))
     base = rows[0]["base"] if rows else "default"
     note = (
-        f"\nCoupled plant, a_d = 2√a_p, every other gain from the {base!r} preset "
+        f"\n\nCoupled plant, a_d = 2√a_p, every other gain from the {base!r} preset "
         "(position loop and position observer as printed; attitude observer ρ1, ρ2 as shown).\n"
     )
-    return _header(meta, "Attitude-gain sweep") + "\n".join(lines) + "\n" + note
+    return _header(meta, "Attitude-gain sweep") + "\n".join(lines) + note
 
 
 def format_torque_reading(
@@ -519,7 +516,7 @@ def format_torque_reading(
         "peak tilt deg",
         "diverged / crash reason",
     )
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines = _md_head(cols)
     for r in rows:
         cells = [
             r["gains"],
@@ -533,9 +530,9 @@ def format_torque_reading(
             _num(r["peak_tilt_deg"], 3),
             _status(r),
         ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_md_row(cells))
     note = (
-        '\nScenario `paper` with `disturbance.attitude_unit = "torque"`: d of Table 1 in N·m,'
+        '\n\nScenario `paper` with `disturbance.attitude_unit = "torque"`: d of Table 1 in N·m,'
         " divided by the true inertia. Coupled plant, derivative source of the preset."
         " max |ḋ'|: largest finite difference of the true lumped d' over the run.\n"
     )
@@ -557,7 +554,7 @@ def format_observer_conditions(
         "(31) ρ1, ρ2",
         "(31) holds",
     )
-    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines = _md_head(cols)
     for r in rows:
         flag = "" if r["steady_state"] else " (diverged run: no steady state)"
         cells = [
@@ -571,9 +568,9 @@ def format_observer_conditions(
             f"{r['rho1']:g}, {r['rho2']:g}",
             "yes" if r["condition_31_holds"] else "no",
         ]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_md_row(cells))
     note = (
-        "\nRates: largest |finite difference| over agents and axes of the logged true lumped"
+        "\n\nRates: largest |finite difference| over agents and axes of the logged true lumped"
         " disturbances (sampled at Tc). Conditions as in `control.gains.observer_condition`:"
         " k2 > bound and k1 > √(2/(k2 − bound))·(k2 + bound).\n"
     )
@@ -807,31 +804,10 @@ def _row(cfg: Config, ro: Rollout) -> dict[str, Any]:
         "derivative": cfg.derivative,
         "control_period": cfg.control_period,
         **ro.metrics(WINDOW),
-        **observer_errors(ro),
     }
     if cfg.plant == "ideal":
         row["notes"] = "ideal plant: no attitude loop, observer (30) not run, no torque"
     return row
-
-
-def observer_errors(ro: Rollout, window: float = WINDOW) -> dict[str, float | None]:
-    """RMS over the final window of ‖δ̂ − δ‖ and ‖d̂' − d'‖ (as ``Rollout.metrics``),
-    over the samples where estimate and truth are both logged.
-
-    ``Rollout.metrics`` returns None as soon as one sample in the window is
-    missing (the rollout does not log δ̂ at its final sample); these
-    ``*_logged`` values skip such samples instead. None if no sample is logged.
-    """
-    fin = metrics.final_window(ro.t, window)
-    out: dict[str, float | None] = {}
-    for key, est, true in (
-        ("observer_error_rms_position_logged", ro.delta_hat, ro.delta_true),
-        ("observer_error_rms_attitude_logged", ro.dprime_hat, ro.dprime_true),
-    ):
-        err = (est - true)[fin]
-        ok = np.all(np.isfinite(err.reshape(err.shape[0], -1)), axis=1)
-        out[key] = metrics.rms(err[ok]) if ok.any() else None
-    return out
 
 
 def _max_rate(t: np.ndarray, x: np.ndarray) -> float:
@@ -918,6 +894,15 @@ def _num(v: Any, digits: int = 3) -> str:
     return f"{v:.{digits}g}"
 
 
+def _md_row(cells: Sequence[str]) -> str:
+    """A markdown table row; a literal "|" inside a cell is escaped."""
+    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+
+def _md_head(cols: Sequence[str]) -> list[str]:
+    return [_md_row(cols), "|" + "|".join("---" for _ in cols) + "|"]
+
+
 def _status(r: dict[str, Any]) -> str:
     if r.get("crashed"):
         return f"yes: {r['crashed']} at {r['duration']:.2f} s"
@@ -938,7 +923,6 @@ __all__ = [
     "format_table",
     "observer_accuracy",
     "observer_conditions",
-    "observer_errors",
     "plot_error_vs_time",
     "plot_rollout",
     "reproduce",
