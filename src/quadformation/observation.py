@@ -194,9 +194,13 @@ class Observer:
         u_real: FloatArray,
         prev_action: Float32Array,
         rngs: Sequence[np.random.Generator] | None = None,
+        reference: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> Float32Array:
-        """Observations (B, n, size) float32 for plant state ``x`` at times ``t``."""
-        pd, vd, ad = self._reference(t)
+        """Observations (B, n, size) float32 for plant state ``x`` at times ``t``.
+
+        ``reference`` is χ_d(t), χ̇_d(t), χ̈_d(t) if the caller has evaluated it.
+        """
+        pd, vd, ad = self._reference(t) if reference is None else reference
         out = np.empty((*x.shape[:2], self.layout.size), dtype=np.float32)
         _observe(
             x,

@@ -120,10 +120,18 @@ class Helix(Reference):
         t = _times(t, "Helix")
         r, w, vz = self.radius, self.omega, self.climb_rate
         s, c = np.sin(w * t), np.cos(w * t)
-        zero = np.zeros_like(t)
-        pos = np.stack([r * s, r * c, vz * t], axis=-1) + np.asarray(self.center)
-        vel = np.stack([r * w * c, -r * w * s, np.full_like(t, vz)], axis=-1)
-        acc = np.stack([-r * w * w * s, -r * w * w * c, zero], axis=-1)
+        # Filled in place: this runs every env step (fewer temporaries than np.stack).
+        pos, vel, acc = (np.empty((*t.shape, 3)) for _ in range(3))
+        cx, cy, cz = self.center
+        pos[..., 0] = r * s + cx
+        pos[..., 1] = r * c + cy
+        pos[..., 2] = vz * t + cz
+        vel[..., 0] = r * w * c
+        vel[..., 1] = -r * w * s
+        vel[..., 2] = vz
+        acc[..., 0] = -r * w * w * s
+        acc[..., 1] = -r * w * w * c
+        acc[..., 2] = 0.0
         return pos, vel, acc
 
 

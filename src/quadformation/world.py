@@ -20,6 +20,8 @@ the single implementation of each equation in ``dynamics`` and
 
 from __future__ import annotations
 
+import math
+import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -376,8 +378,21 @@ def _kernel(
         t[b] += n_sub * h
 
 
+def _renamed(fn: types.FunctionType, name: str) -> types.FunctionType:
+    """The same function under another name.
+
+    numba names a cache file after a function's qualified name and first line,
+    not its compile flags: two dispatchers of one function would share (and
+    overwrite) one cache entry, so the serial build could load as the threaded
+    one and the reverse.
+    """
+    copy = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    return copy
+
+
 _kernel_serial = njit(cache=True)(_kernel)
-_kernel_parallel = njit(cache=True, parallel=True)(_kernel)
+_kernel_parallel = njit(cache=True, parallel=True)(_renamed(_kernel, "_kernel_parallel"))
 
 
 def step(
@@ -443,19 +458,99 @@ def step(
     state.steps += 1
 
 
-def team_errors(state: WorldState, scenario: Scenario) -> tuple[FloatArray, FloatArray]:
-    """Formation error E_f and centroid error E_c, each (B,), in metres.
+@njit(cache=True)
+def _errors_and_crash(
+    x, pd, edges, offsets, tilt_limit, bound, ground, has_ground, e_f, e_c, reason
+):  # pragma: no cover - compiled
+    nb, na = x.shape[0], x.shape[1]
+    for b in range(nb):
+        acc = 0.0
+        for e in range(edges.shape[0]):
+            i, j = edges[e, 0], edges[e, 1]
+            for k in range(3):
+                d = (x[b, i, k] - offsets[i, k]) - (x[b, j, k] - offsets[j, k])
+                acc += d * d
+        e_f[b] = math.sqrt(acc)
+        c = np.zeros(3)
+        for i in range(na):
+            for k in range(3):
+                c[k] += x[b, i, k]
+        sq = 0.0
+        for k in range(3):
+            d = c[k] / na - pd[b, k]
+            sq += d * d
+        e_c[b] = math.sqrt(sq)
+        finite = True
+        for i in range(na):
+            for k in range(x.shape[2]):
+                if not math.isfinite(x[b, i, k]):
+                    finite = False
+        if not finite:
+            reason[b] = 1
+            continue
+        max_tilt, max_dist, min_z = 0.0, 0.0, math.inf
+        for i in range(na):
+            ct = math.cos(x[b, i, 6]) * math.cos(x[b, i, 7])
+            max_tilt = max(max_tilt, math.acos(min(1.0, max(-1.0, ct))))
+            dd = 0.0
+            for k in range(3):
+                dk = x[b, i, k] - pd[b, k]
+                dd += dk * dk
+            max_dist = max(max_dist, math.sqrt(dd))
+            min_z = min(min_z, x[b, i, 2])
+        if max_tilt > tilt_limit:
+            reason[b] = 2
+        elif max_dist > bound:
+            reason[b] = 3
+        elif has_ground and min_z < ground:
+            reason[b] = 4
+        else:
+            reason[b] = 0
 
-    E_f = sqrt(Σ over undirected edges i<j with a_ij > 0 or a_ji > 0 of
-    ‖p_i − p_j − (Δ_i − Δ_j)‖²);  E_c = ‖mean_i p_i − p_d(t)‖.
+
+def assess(
+    state: WorldState,
+    scenario: Scenario,
+    reference_position: FloatArray | None = None,
+    edges: np.ndarray | None = None,
+) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Team errors and crash codes of every env in one compiled pass.
+
+    Returns ``(E_f, E_c, reason)``, each (B,): E_f = sqrt(Σ over undirected edges
+    i<j with a_ij > 0 or a_ji > 0 of ‖p_i − p_j − (Δ_i − Δ_j)‖²) and
+    E_c = ‖mean_i p_i − χ_d(t)‖ (m); reason 0 (none), 1 (non-finite state),
+    2 (tilt above ``termination.tilt_limit_deg``), 3 (farther than
+    ``bound_radius`` from χ_d), 4 (below ``ground_height``). The O(n²)
+    collision check is not done here. ``reference_position`` (B, 3) and
+    ``edges`` (E, 2) may be passed to avoid recomputing them.
     """
-    p = state.x[..., 0:3]
-    edges = scenario.topology.edges()
-    rel = p - scenario.offsets
-    diff = rel[:, edges[:, 0]] - rel[:, edges[:, 1]]
-    e_f = np.sqrt(np.einsum("bek,bek->b", diff, diff))
-    pd, _, _ = scenario.reference(state.t)
-    e_c = np.linalg.norm(p.mean(axis=1) - pd, axis=-1)
+    if reference_position is None:
+        reference_position = scenario.reference(state.t)[0]
+    if edges is None:
+        edges = scenario.topology.edges()
+    term = scenario.termination
+    nb = state.batch
+    e_f, e_c = np.empty(nb), np.empty(nb)
+    reason = np.zeros(nb, dtype=np.int64)
+    _errors_and_crash(
+        state.x,
+        np.ascontiguousarray(reference_position, dtype=np.float64),
+        np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2),
+        np.ascontiguousarray(scenario.offsets, dtype=np.float64),
+        float(np.deg2rad(term.tilt_limit_deg)),
+        float(term.bound_radius),
+        0.0 if term.ground_height is None else float(term.ground_height),
+        term.ground_height is not None,
+        e_f,
+        e_c,
+        reason,
+    )
+    return e_f, e_c, reason
+
+
+def team_errors(state: WorldState, scenario: Scenario) -> tuple[FloatArray, FloatArray]:
+    """Formation error E_f and centroid error E_c, each (B,), in metres (see :func:`assess`)."""
+    e_f, e_c, _ = assess(state, scenario)
     return e_f, e_c
 
 

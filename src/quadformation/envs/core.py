@@ -51,6 +51,20 @@ class RewardConfig:
                 raise ValueError(f"{name}={v!r}: expected a finite number >= 0")
 
 
+def _check_max_cycles(value: object, batch: int) -> int | np.ndarray:
+    """An episode length in steps: one whole number >= 1, or one per env (B,)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        if value < 1:
+            raise ValueError(f"max_cycles={value!r}: expected a whole number >= 1")
+        return value
+    arr = np.asarray(value)
+    if arr.shape != (batch,) or arr.dtype.kind not in "iu" or np.any(arr < 1):
+        raise ValueError(
+            f"max_cycles={value!r}: expected a whole number >= 1 or {batch} of them (one per env)"
+        )
+    return arr.astype(np.int64)
+
+
 def world_mode(action_mode: str, inner_loop: str) -> str:
     """The world's command mode for an env's action mode and inner loop."""
     if action_mode not in ACTION_MODES:
@@ -75,7 +89,7 @@ class FormationCore:
         acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
         reward: RewardConfig | None = None,
         absolute_observations: bool = False,
-        max_cycles: int | None = None,
+        max_cycles: int | np.ndarray | None = None,
     ) -> None:
         if not isinstance(batch, int) or batch < 1:
             raise ValueError(f"num_envs={batch!r}: expected a whole number >= 1")
@@ -89,9 +103,7 @@ class FormationCore:
         self.reward_config = reward or RewardConfig()
         if max_cycles is None:
             max_cycles = scenario.time.max_cycles
-        if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
-            raise ValueError(f"max_cycles={max_cycles!r}: expected a whole number >= 1")
-        self.max_cycles = max_cycles
+        self.max_cycles = _check_max_cycles(max_cycles, batch)
         self.layout = ObsLayout(
             scenario.topology.max_in_degree, self.actions.dim, bool(absolute_observations)
         )
@@ -124,11 +136,16 @@ class FormationCore:
         world.reset_rows(self._require(), self.scenario, rows, self.rngs)
         self.prev_action[rows] = 0.0
 
-    def observe(self, rows: np.ndarray | None = None) -> Float32Array:
-        """Observations (B, n, obs_dim) float32, or (len(rows), n, obs_dim) for ``rows``."""
+    def observe(
+        self, rows: np.ndarray | None = None, reference: tuple | None = None
+    ) -> Float32Array:
+        """Observations (B, n, obs_dim) float32, or (len(rows), n, obs_dim) for ``rows``.
+
+        ``reference``: χ_d, χ̇_d, χ̈_d at the envs' times, if already evaluated.
+        """
         s = self._require()
         if rows is None:
-            obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.rngs)
+            obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.rngs, reference)
         else:
             rngs = [self.rngs[r] for r in rows]
             obs = self.observer(s.x[rows], s.t[rows], s.u_real[rows], self.prev_action[rows], rngs)
@@ -166,8 +183,10 @@ class FormationCore:
             rngs=self.rngs if self._has_gusts else None,
         )
         self.prev_action[:] = a
-        e_f, e_c = world.team_errors(s, self.scenario)
-        reason = self.crash_reason()
+        reference = self.scenario.reference(s.t)  # once per step
+        e_f, e_c, reason = world.assess(s, self.scenario, reference[0], self._edges)
+        if self.scenario.termination.collision_radius is not None:
+            reason = np.where(reason == 0, self._collisions(), reason)
         terminated = reason > 0
         truncated = (s.steps >= self.max_cycles) & ~terminated
         rewards = self.reward(e_f, e_c, a, terminated)
@@ -177,7 +196,7 @@ class FormationCore:
             "crash_reason": reason,
             "saturated": s.saturated.copy(),
         }
-        return self.observe(), rewards, terminated, truncated, info
+        return self.observe(reference=reference), rewards, terminated, truncated, info
 
     def local_errors(self) -> tuple[FloatArray, FloatArray]:
         """Per-agent in-edge formation error e_i and leader error b_i‖e_L,i‖, (B, n) each."""
@@ -196,11 +215,14 @@ class FormationCore:
         self, e_f: FloatArray, e_c: FloatArray, actions: np.ndarray, terminated: np.ndarray
     ) -> FloatArray:
         rc = self.reward_config
-        effort = np.einsum("bia,bia->bi", actions, actions, dtype=np.float64)
         crash = rc.crash_penalty * terminated
+        effort: np.ndarray | float = 0.0
+        if rc.effort_weight:
+            effort = np.einsum("bia,bia->bi", actions, actions, dtype=np.float64)
         if rc.mode == "team":
             r = -(rc.formation_weight * e_f + rc.centroid_weight * e_c) - crash
-            r = r - rc.effort_weight * effort.mean(axis=1)
+            if rc.effort_weight:
+                r = r - rc.effort_weight * effort.mean(axis=1)  # type: ignore[union-attr]
             return np.repeat(r[:, None], self.n_agents, axis=1)
         e_i, lead = self.local_errors()
         r = -(rc.formation_weight * e_i + rc.centroid_weight * lead) - rc.effort_weight * effort
@@ -209,33 +231,22 @@ class FormationCore:
     def crash_reason(self) -> np.ndarray:
         """Index into ``CRASH_REASONS`` per env (0: no crash)."""
         s = self._require()
-        term = self.scenario.termination
-        x = s.x
-        reason = np.zeros(self.batch, dtype=np.int64)
-        finite = np.isfinite(x).all(axis=(1, 2))
-        reason[~finite] = 1
-        ok = finite.copy()
-        tilt = world.tilt(s).max(axis=1)
-        hit = ok & (tilt > np.deg2rad(term.tilt_limit_deg))
-        reason[hit] = 2
-        ok &= ~hit
-        pd, _, _ = self.scenario.reference(s.t)
-        dist = np.linalg.norm(x[..., 0:3] - pd[:, None, :], axis=-1).max(axis=1)
-        hit = ok & (dist > term.bound_radius)
-        reason[hit] = 3
-        ok &= ~hit
-        if term.ground_height is not None:
-            hit = ok & (x[..., 2].min(axis=1) < term.ground_height)
-            reason[hit] = 4
-            ok &= ~hit
-        if term.collision_radius is not None and self.n_agents > 1:
-            # O(n²) in the number of agents: only computed when enabled.
-            p = x[..., 0:3]
-            gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
-            gap[:, np.arange(self.n_agents), np.arange(self.n_agents)] = np.inf
-            hit = ok & (gap.min(axis=(1, 2)) < term.collision_radius)
-            reason[hit] = 5
+        _, _, reason = world.assess(s, self.scenario, edges=self._edges)
+        if self.scenario.termination.collision_radius is not None:
+            reason = np.where(reason == 0, self._collisions(), reason)
         return reason
+
+    def _collisions(self) -> np.ndarray:
+        """5 where two agents are closer than the collision radius, else 0 (O(n²))."""
+        s = self._require()
+        radius = self.scenario.termination.collision_radius
+        if radius is None or self.n_agents < 2:
+            return np.zeros(self.batch, dtype=np.int64)
+        p = s.x[..., 0:3]
+        gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+        idx = np.arange(self.n_agents)
+        gap[:, idx, idx] = np.inf
+        return np.where(gap.min(axis=(1, 2)) < radius, 5, 0)
 
     def global_state(self) -> Float32Array:
         """(B, 12n + 6) float32: every agent's [p, v, Φ, Φ̇], then χ_d and χ̇_d."""
