@@ -1,10 +1,12 @@
-"""Residual RL on top of the expert: action = clip(expert + scale · π(o), −1, 1).
+"""Residual RL on top of an analytic policy: action = clip(base + scale · π(o), −1, 1).
 
 :class:`ResidualVecEnv` wraps an agents-as-envs SB3 VecEnv: the learner's action
-is a residual in [-1, 1]^A; the wrapper computes the expert's action from the
-same observation, adds ``scale`` times the residual, and clips the sum to the
-action box (the only clipping in the project, documented here). The expert's
-observer state is reset for the rows of an env that auto-resets.
+is a residual in [-1, 1]^A; the wrapper computes the base policy's action (the
+paper's expert by default, or any name of ``policies.POLICIES``) from the same
+observation, adds ``scale`` times the residual, and clips the sum to the action
+box (``policies.combine_residual``, the one deliberate clipping in the project).
+The base policy's observer state is reset for the rows of an env that
+auto-resets.
 """
 
 from __future__ import annotations
@@ -14,18 +16,19 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..policies import ExpertPolicy, combine_residual
+from ..policies import combine_residual, make_policy
 
 
 class ResidualVecEnv(VecEnvWrapper):
     """Residual-action wrapper over :class:`~quadformation.envs.sb3.FormationSB3VecEnv`."""
 
-    def __init__(self, venv: Any, scale: float = 0.2) -> None:
+    def __init__(self, venv: Any, scale: float = 0.2, base: str = "expert") -> None:
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
         super().__init__(venv)
         self.scale = float(scale)
-        self.expert = ExpertPolicy(venv)
+        self.base = base
+        self.expert = make_policy(base, venv)
         self._obs: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
