@@ -7,17 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecMonitor
 
-pytest.importorskip("stable_baselines3")
-import torch  # noqa: E402
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.vec_env import VecMonitor  # noqa: E402
-
-import quadformation as qf  # noqa: E402
-from quadformation.benchmark import run_benchmark, weights_path  # noqa: E402
-from quadformation.envs.residual import ResidualVecEnv  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
+import quadformation as qf
+from quadformation.benchmark import run_benchmark, weights_path
+from quadformation.envs.residual import ResidualVecEnv
 
 
 @pytest.fixture(autouse=True)
