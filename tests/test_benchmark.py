@@ -13,7 +13,7 @@ import pytest
 
 from quadformation import benchmark as bm
 from quadformation import list_scenarios
-from quadformation.envs.vector import make_core
+from quadformation.envs.core import build_core as make_core
 from quadformation.policies import POLICIES, ExpertPolicy
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -19,9 +19,9 @@ __version__ = "0.1.0"
 
 def make_vec_core(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:
     """The batched array core (``envs.core.FormationCore``) with the env's arguments."""
-    from .envs.vector import make_core
+    from .envs.core import build_core
 
-    return make_core(scenario, num_envs, **env_kwargs)
+    return build_core(scenario, num_envs, **env_kwargs)
 
 
 def make_sb3_vec_env(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:

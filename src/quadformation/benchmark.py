@@ -102,7 +102,7 @@ import numpy as np
 
 from . import metrics, world
 from .envs.core import CRASH_REASONS, FormationCore
-from .envs.vector import make_core
+from .envs.core import build_core as make_core
 from .policies import POLICIES, ExpertPolicy, combine_residual, make_policy
 from .scenario import Scenario, list_scenarios, load_scenario
 

@@ -240,7 +240,8 @@ class Scenario:
         return _build(spec)
 
 
-_TOP_KEYS = {
+#: Top-level keys of a scenario mapping.
+SECTIONS = {
     "expert_solves",
     "name",
     "description",
@@ -376,7 +377,7 @@ def _build_reference(d: Mapping[str, Any]) -> Any:
 
 
 def _build(spec: Mapping[str, Any]) -> Scenario:
-    _check_keys(spec, _TOP_KEYS, "scenario")
+    _check_keys(spec, SECTIONS, "scenario")
     spec = copy.deepcopy(dict(spec))
     if "n_agents" not in spec:
         raise ValueError("scenario: 'n_agents' is required (a whole number >= 1)")

@@ -289,13 +289,9 @@ def _kernel(
                             c[0 + k] = y[9 + k]
                         c[15] = 1.0
                     for k in range(3):
-                        z0, z1, z2 = c[6 + 3 * k], c[7 + 3 * k], c[8 + 3 * k]
-                        if deriv == laws.DERIV_LEVANT:
-                            z0, z1, z2 = laws.levant_step(z0, z1, z2, ang_d[k], lip, h)
-                        elif deriv == laws.DERIV_LINEAR:
-                            z0, z1, z2 = laws.linear_step(z0, z1, z2, ang_d[k], omega, h)
-                        else:
-                            z1, z2 = 0.0, 0.0
+                        z0, z1, z2 = laws.differentiate(
+                            c[6 + 3 * k], c[7 + 3 * k], c[8 + 3 * k], ang_d[k], deriv, lip, omega, h
+                        )
                         c[6 + 3 * k], c[7 + 3 * k], c[8 + 3 * k] = z0, z1, z2
                         dhat = c[3 + k] if use_obs else 0.0
                         alpha = laws.attitude_law(

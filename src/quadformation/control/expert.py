@@ -119,13 +119,9 @@ def _expert_kernel(
                         st[9 + k], st[12 + k], st[15 + k], b_in * tau_prev, rho1, rho2, tc
                     )
                 st[15 + k] = rate
-                z0, z1, z2 = st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k]
-                if deriv == laws.DERIV_LEVANT:
-                    z0, z1, z2 = laws.levant_step(z0, z1, z2, ang_d[k], lip, tc)
-                elif deriv == laws.DERIV_LINEAR:
-                    z0, z1, z2 = laws.linear_step(z0, z1, z2, ang_d[k], omega, tc)
-                else:
-                    z1, z2 = 0.0, 0.0
+                z0, z1, z2 = laws.differentiate(
+                    st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k], ang_d[k], deriv, lip, omega, tc
+                )
                 st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k] = z0, z1, z2
                 dhat = st[12 + k] if use_aobs else 0.0
                 alpha = laws.attitude_law(ang_d[k], z1, z2, ang, rate, dhat, a_p, a_d, b1, b2)

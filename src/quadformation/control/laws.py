@@ -156,3 +156,19 @@ def linear_step(
         z1 + h * (z2 + 3.0 * omega * omega * e),
         z2 + h * (omega * omega * omega * e),
     )
+
+
+@njit(cache=True, inline="always")
+def differentiate(
+    z0: float, z1: float, z2: float, f: float, source: int, lipschitz: float, omega: float, h: float
+) -> tuple[float, float, float]:
+    """Advance the selected derivative source of a desired angle by one step.
+
+    Returns the new state ``(z0, z1, z2)``; ``z1``, ``z2`` are the estimates of
+    f' and f'' used as the feed-forward of (32) (both 0 for ``DERIV_NONE``).
+    """
+    if source == DERIV_LEVANT:
+        return levant_step(z0, z1, z2, f, lipschitz, h)
+    if source == DERIV_LINEAR:
+        return linear_step(z0, z1, z2, f, omega, h)
+    return z0, 0.0, 0.0

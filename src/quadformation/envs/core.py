@@ -17,6 +17,8 @@ with ``e_i = sqrt(Σ_{j ∈ N_i} ‖p_i − p_j − Δ_ij‖²)`` over its own i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +26,7 @@ from .. import world
 from .._types import Float32Array, FloatArray
 from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, check_actions
 from ..observation import Observer, ObsLayout
-from ..scenario import Scenario
+from ..scenario import SECTIONS, Scenario, load_scenario
 
 INNER_LOOPS = ("finite_time", "ideal")
 ACTION_MODES = ("acceleration", "thrust_torque")
@@ -256,3 +258,49 @@ class FormationCore:
         out = np.concatenate([flat, pd, vd], axis=1).astype(np.float32)
         np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out
+
+
+def resolve_scenario(scenario: str | Path | Scenario, overrides: dict[str, Any]) -> Scenario:
+    """Load ``scenario`` with keyword overrides of its sections; unknown keywords raise."""
+    unknown = set(overrides) - SECTIONS
+    if unknown:
+        raise TypeError(
+            f"unknown keyword argument(s) {sorted(unknown)}: not an env argument and not a "
+            f"scenario section (sections: {sorted(SECTIONS)})"
+        )
+    return load_scenario(scenario, **overrides)
+
+
+def build_core(
+    scenario: str | Path | Scenario = "paper",
+    num_envs: int = 1,
+    *,
+    action_mode: str = "acceleration",
+    inner_loop: str = "finite_time",
+    reward_mode: str = "team",
+    formation_weight: float = 1.0,
+    centroid_weight: float = 1.0,
+    effort_weight: float = 0.0,
+    crash_penalty: float = 10.0,
+    absolute_observations: bool = False,
+    acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
+    max_cycles: int | np.ndarray | None = None,
+    **scenario_overrides: Any,
+) -> FormationCore:
+    """A batched core from the env arguments (documented on ``FormationEnv``).
+
+    Every adapter (ParallelEnv, Gymnasium env and vector env, SB3 VecEnv) is
+    built through this one function.
+    """
+    return FormationCore(
+        resolve_scenario(scenario, scenario_overrides),
+        num_envs,
+        action_mode=action_mode,
+        inner_loop=inner_loop,
+        acceleration_scale=acceleration_scale,
+        reward=RewardConfig(
+            formation_weight, centroid_weight, effort_weight, crash_penalty, reward_mode
+        ),
+        absolute_observations=absolute_observations,
+        max_cycles=max_cycles,
+    )

@@ -10,30 +10,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..actions import DEFAULT_ACCELERATION_SCALE
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario
 from ..world import team_errors
-from .core import CRASH_REASONS, FormationCore, RewardConfig
+from .core import CRASH_REASONS, build_core
 
 # Finite observation bounds (PettingZoo and Gymnasium checkers reject infinite ones);
 # far beyond anything a non-crashed episode produces (the bound radius is 100 m).
 OBS_BOUND = np.float32(1e9)
-
-SCENARIO_SECTIONS = frozenset(
-    {"time", "topology", "formation", "reference", "vehicle", "actuator", "initial",
-     "disturbance", "controller", "sensor_noise", "termination", "n_agents", "name",
-     "description"}
-)  # fmt: skip
-
-
-def resolve_scenario(scenario: str | Path | Scenario, overrides: dict[str, Any]) -> Scenario:
-    """Load ``scenario`` with keyword overrides of its sections; unknown keywords raise."""
-    unknown = set(overrides) - SCENARIO_SECTIONS
-    if unknown:
-        raise TypeError(
-            f"unknown keyword argument(s) {sorted(unknown)}: not an env argument and not a "
-            f"scenario section (sections: {sorted(SCENARIO_SECTIONS)})"
-        )
-    return load_scenario(scenario, **overrides)
 
 
 class FormationEnv(ParallelEnv):
@@ -130,19 +113,22 @@ class FormationEnv(ParallelEnv):
             raise ValueError(
                 f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
             )
-        self.scenario = resolve_scenario(scenario, scenario_overrides)
-        self.core = FormationCore(
-            self.scenario,
+        self.core = build_core(
+            scenario,
             1,
             action_mode=action_mode,
             inner_loop=inner_loop,
-            acceleration_scale=acceleration_scale,
-            reward=RewardConfig(
-                formation_weight, centroid_weight, effort_weight, crash_penalty, reward_mode
-            ),
+            reward_mode=reward_mode,
+            formation_weight=formation_weight,
+            centroid_weight=centroid_weight,
+            effort_weight=effort_weight,
+            crash_penalty=crash_penalty,
             absolute_observations=absolute_observations,
+            acceleration_scale=acceleration_scale,
             max_cycles=max_cycles,
+            **scenario_overrides,
         )
+        self.scenario = self.core.scenario
         self.render_mode = render_mode
         self.possible_agents = self.scenario.agents
         self.agents: list[str] = []

@@ -14,16 +14,16 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..actions import DEFAULT_ACCELERATION_SCALE
 from ..scenario import Scenario
-from .core import CRASH_REASONS, FormationCore, RewardConfig
-from .formation import OBS_BOUND, resolve_scenario
-
-# Without a Gymnasium TimeLimit the scenario's duration still ends episodes.
+from .core import CRASH_REASONS, build_core
+from .formation import OBS_BOUND
 
 
 class CentralizedFormationEnv(gymnasium.Env):
-    """Joint-observation, joint-action view of ``formation_v0`` (same arguments).
+    """Joint-observation, joint-action view of ``formation_v0``.
+
+    Keyword arguments are those of ``FormationEnv`` (``envs.core.build_core``);
+    the reward is the mean of the agents' rewards.
 
     The registered id ``quadformation/Formation-v0`` sets no Gymnasium time limit
     of its own: episodes truncate at the scenario's duration (``max_cycles``),
@@ -36,33 +36,15 @@ class CentralizedFormationEnv(gymnasium.Env):
         self,
         scenario: str | Path | Scenario = "paper",
         *,
-        action_mode: str = "acceleration",
-        inner_loop: str = "finite_time",
-        formation_weight: float = 1.0,
-        centroid_weight: float = 1.0,
-        effort_weight: float = 0.0,
-        crash_penalty: float = 10.0,
-        absolute_observations: bool = False,
-        acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
-        max_cycles: int | None = None,
         render_mode: str | None = None,
-        **scenario_overrides: Any,
+        **env_kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
             )
-        self.scenario = resolve_scenario(scenario, scenario_overrides)
-        self.core = FormationCore(
-            self.scenario,
-            1,
-            action_mode=action_mode,
-            inner_loop=inner_loop,
-            acceleration_scale=acceleration_scale,
-            reward=RewardConfig(formation_weight, centroid_weight, effort_weight, crash_penalty),
-            absolute_observations=absolute_observations,
-            max_cycles=max_cycles,
-        )
+        self.core = build_core(scenario, 1, **env_kwargs)
+        self.scenario = self.core.scenario
         n = self.scenario.n_agents
         d, a = self.core.layout.size, self.core.actions.dim
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n * d,), np.float32)

@@ -9,7 +9,6 @@ with the final observation and info under ``infos["final_obs"]`` /
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,42 +16,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..actions import DEFAULT_ACCELERATION_SCALE
-from ..scenario import Scenario
-from .core import FormationCore, RewardConfig
-from .formation import OBS_BOUND, resolve_scenario
-
-
-def make_core(
-    scenario: str | Path | Scenario,
-    num_envs: int,
-    *,
-    action_mode: str = "acceleration",
-    inner_loop: str = "finite_time",
-    reward_mode: str = "team",
-    formation_weight: float = 1.0,
-    centroid_weight: float = 1.0,
-    effort_weight: float = 0.0,
-    crash_penalty: float = 10.0,
-    absolute_observations: bool = False,
-    acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
-    max_cycles: int | None = None,
-    **scenario_overrides: Any,
-) -> FormationCore:
-    """A batched core from the same arguments as the ParallelEnv."""
-    sc = resolve_scenario(scenario, scenario_overrides)
-    return FormationCore(
-        sc,
-        num_envs,
-        action_mode=action_mode,
-        inner_loop=inner_loop,
-        acceleration_scale=acceleration_scale,
-        reward=RewardConfig(
-            formation_weight, centroid_weight, effort_weight, crash_penalty, reward_mode
-        ),
-        absolute_observations=absolute_observations,
-        max_cycles=max_cycles,
-    )
+from .core import build_core
+from .formation import OBS_BOUND
 
 
 class FormationVectorEnv(VectorEnv):
@@ -71,7 +36,8 @@ class FormationVectorEnv(VectorEnv):
         if max_episode_steps is not None:
             kwargs.setdefault("max_cycles", max_episode_steps)
         kwargs.setdefault("scenario", "paper")
-        self.core = make_core(num_envs=num_envs, **kwargs)
+        scenario = kwargs.pop("scenario")
+        self.core = build_core(scenario, num_envs, **kwargs)
         n = self.core.n_agents
         d, a = self.core.layout.size, self.core.actions.dim
         self.num_envs = num_envs
