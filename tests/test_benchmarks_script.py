@@ -1,0 +1,95 @@
+"""benchmarks/run.py --quick runs end to end, with its peers and without them.
+
+Subprocess runs (the script silences warnings itself; pytest's filterwarnings
+applies to in-process code only). Both runs together take ~20 s with a warm
+numba cache, ~50 s with a cold one.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "run.py"
+KEYS = {
+    "machine",
+    "config",
+    "quick",
+    "peers_skipped",
+    "pz",
+    "batched",
+    "scaling",
+    "expert",
+    "memory",
+    "physics",
+    "seconds",
+    "table",
+}
+
+
+def _needs(*modules: str) -> None:
+    for m in modules:
+        if importlib.util.find_spec(m) is None:
+            pytest.skip(f"needs {m}")
+
+
+def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> dict:
+    out, png = tmp_path / "bench.json", tmp_path / "p.png"
+    cmd = [sys.executable, str(SCRIPT), "--quick", "--out", str(out), "--plot", str(png), *extra]
+    r = subprocess.run(
+        cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env or dict(os.environ)
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(out.read_text(encoding="utf-8"))
+    assert KEYS <= set(res), KEYS - set(res)
+    assert res["quick"] is True
+    assert png.stat().st_size > 0
+    assert res["table"] in r.stdout
+    return res
+
+
+def test_quick_run_with_peers(tmp_path: Path) -> None:
+    _needs("mpe2", "vmas", "stable_baselines3", "matplotlib")
+    res = _run(tmp_path)
+    assert res["peers_skipped"] == {}
+    assert res["pz"]["ratio"] > 0
+    assert res["batched"]["ratio_core"] > 0
+    assert res["batched"]["ratio_sb3"] > 0
+    assert "MPE2 simple_spread_v3: " in res["table"]
+    assert "same run" in res["table"]
+
+
+def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
+    """mpe2 and vmas made unimportable: the script still runs and says why rows are empty."""
+    _needs("stable_baselines3", "matplotlib")
+    shadow = tmp_path / "shadow"
+    for name in ("mpe2", "vmas"):
+        (shadow / name).mkdir(parents=True)
+        (shadow / name / "__init__.py").write_text(f"raise ImportError('{name} hidden by test')\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(shadow), env.get("PYTHONPATH")) if p)
+    res = _run(tmp_path, env=env)
+    assert set(res["peers_skipped"]) == {"mpe", "vmas"}
+    assert all("not installed" in why for why in res["peers_skipped"].values())
+    assert "ratio" not in res["pz"]
+    assert "ratio_core" not in res["batched"]
+    assert res["table"].count("skipped, not installed") == 3  # rows 1, 2a, 2b
+    assert res["table"].count("| n/a |") == 3
+    assert res["machine"]["versions"]["vmas"] is None
+
+
+def test_peers_option() -> None:
+    spec = importlib.util.spec_from_file_location("bench_run", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.select_peers("none") == {"mpe": "left out (--peers)", "vmas": "left out (--peers)"}
+    with pytest.raises(SystemExit, match="unknown peer"):
+        mod.select_peers("mpe,gym")
