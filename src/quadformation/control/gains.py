@@ -146,7 +146,7 @@ class Gains:
 
 
 PAPER = Gains()
-DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=20.0, rho2=50.0, derivative="none", tilt_limit_deg=60.0)
+DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none", tilt_limit_deg=60.0)
 PRESETS: dict[str, Gains] = {"paper": PAPER, "default": DEFAULT}
 
 

@@ -1,0 +1,134 @@
+"""Train the residual-PPO baseline (or the from-scratch PPO reference) with SB3.
+
+Residual: action = clip(expert + scale · π(o), −1, 1) (``quadformation.envs.residual``),
+with one shared policy over every agent of every env (the SB3 VecEnv presents
+agents as rows). From scratch (``--scratch``): action = π(o), same budget.
+
+    python baselines/train_residual.py                       # residual, defaults below
+    python baselines/train_residual.py --scratch --out baselines/weights/ppo_scratch.zip
+
+Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
+and a training log (progress.csv; TensorBoard with --tensorboard). Uses only the
+public API. Needs the ``rl`` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+import quadformation as qf
+from quadformation.envs.residual import ResidualVecEnv
+
+HERE = Path(__file__).resolve().parent
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--scenario", default="train_mix", help="training scenario (default train_mix)")
+    p.add_argument("--timesteps", type=int, default=4_000_000, help="agent-steps of experience")
+    p.add_argument("--num-envs", type=int, default=64, help="envs per batch (rows = envs × agents)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scale", type=float, default=0.1, help="residual scale (fraction of the box)")
+    p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
+    p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
+    p.add_argument("--n-steps", type=int, default=256)
+    p.add_argument("--batch-size", type=int, default=8192)
+    p.add_argument("--epochs", type=int, default=3)
+    p.add_argument("--lr", type=float, default=3e-5)
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--gae-lambda", type=float, default=0.95)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--log-std-init", type=float, default=-2.0)
+    p.add_argument("--target-kl", type=float, default=0.005)
+    p.add_argument("--reward-mode", default="team", choices=["team", "local"])
+    p.add_argument("--sde", action="store_true", help="state-dependent exploration (gSDE)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
+    p.add_argument("--tensorboard", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Episode lengths differ per env (uniform in [T/2, T]) so that the batch does
+    # not move through the episode in lock-step: with equal lengths every
+    # rollout would hold one phase of the episode only, and the critic, which
+    # does not see time, would chase a moving target.
+    steps = round(args.episode_seconds / qf.load_scenario(args.scenario).time.control_period)
+    lengths = np.random.default_rng(args.seed).integers(steps // 2, steps + 1, args.num_envs)
+    venv = qf.make_sb3_vec_env(
+        args.scenario, num_envs=args.num_envs, max_cycles=lengths, reward_mode=args.reward_mode
+    )
+    venv.seed(args.seed)
+    env = venv if args.scratch else ResidualVecEnv(venv, scale=args.scale)
+    # Returns are normalised for the critic only (training-time); observations
+    # are left raw so the saved policy runs on the env as it is.
+    env = VecNormalize(VecMonitor(env), norm_obs=False, norm_reward=True, gamma=args.gamma)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.epochs,
+        learning_rate=args.lr,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        ent_coef=args.ent_coef,
+        target_kl=args.target_kl,
+        use_sde=args.sde,
+        policy_kwargs={"net_arch": [128, 128], "log_std_init": args.log_std_init},
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+    if not args.scratch:
+        # Start as the expert: zero-mean residual (last layer of the actor at zero).
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
+    log_dir = out.with_suffix("")
+    formats = ["csv", "stdout"] + (["tensorboard"] if args.tensorboard else [])
+    model.set_logger(configure(str(log_dir), formats))
+    t0 = time.time()
+    model.learn(total_timesteps=args.timesteps, progress_bar=False)
+    wall = time.time() - t0
+    model.save(out)
+    meta = {
+        "kind": "policy" if args.scratch else "residual",
+        "scale": None if args.scratch else args.scale,
+        "scenario": args.scenario,
+        "episode_seconds": args.episode_seconds,
+        "timesteps": args.timesteps,
+        "seed": args.seed,
+        "wall_seconds": round(wall, 1),
+        "hyperparameters": {
+            k: getattr(args, k)
+            for k in ("num_envs", "n_steps", "batch_size", "epochs", "lr", "gamma",
+                      "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode", "sde")
+        },
+        "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
+        "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
+                     "numpy": np.__version__},
+    }  # fmt: skip
+    if meta["scale"] is None:
+        del meta["scale"]
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    print(f"saved {out} after {wall:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
