@@ -89,11 +89,35 @@ def test_quick_grid_writes_tables(quick: tuple[Path, dict, float]) -> None:
     body = [ln for ln in table.splitlines() if ln.startswith("| paper") or ln.startswith("| def")]
     assert len(body) == len(result["rows"])
     assert "never" in table  # the diverged runs never converge
-    for name in ("gain_sweep", "torque_reading", "observer_conditions", "observer_accuracy"):
+    for name in (
+        "gain_sweep",
+        "observer_sweep",
+        "torque_reading",
+        "observer_conditions",
+        "observer_accuracy",
+    ):
         assert (out / f"{name}.md").stat().st_size > 0
         json.loads((out / f"{name}.json").read_text(encoding="utf-8"))
     sweep = result["gain_sweep"]
     assert [r["a_p"] for r in sweep] == list(rp.SWEEP_A_P)
+
+
+def test_quick_observer_sweep(quick: tuple[Path, dict, float]) -> None:
+    out, result, _ = quick
+    rows = result["observer_sweep"]
+    cases = [(r["scenario"], (r["rho1"], r["rho2"])) for r in rows]
+    assert cases == [(s, rho) for s in rp.SWEEP_SCENARIOS for rho in rp.SWEEP_RHO]
+    for r in rows:
+        assert r["control_period"] == 0.01
+        assert r["duration"] <= rp.QUICK_DURATION + 1e-9
+        assert "observer_error_rms_attitude" in r
+    table = (out / "observer_sweep.md").read_text(encoding="utf-8")
+    assert table.count("| hexagon_ring |") == len(rp.SWEEP_RHO)
+    # the default's (30, 200) converges on hexagon_ring within the quick 20 s (the loss
+    # of track of (20, 50) there shows only later, in the full 30 s run)
+    ring = {(r["rho1"], r["rho2"]): r for r in rows if r["scenario"] == "hexagon_ring"}
+    assert ring[(30.0, 200.0)]["diverged"] is False
+    assert ring[(30.0, 200.0)]["convergence_time_5cm"] is not None
 
 
 def test_quick_grid_writes_figures(quick: tuple[Path, dict, float]) -> None:

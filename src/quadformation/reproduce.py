@@ -12,6 +12,7 @@ per gains and period with derivative "n/a"), and writes to ``out``::
     metrics.json             one row per configuration + a provenance block
     metrics.md               the same as a markdown table
     gain_sweep.{json,md}     attitude-gain sweep of :func:`attitude_gain_sweep`
+    observer_sweep.{json,md} attitude-observer sweep of :func:`observer_gain_sweep`
     torque_reading.{json,md} Table 1's attitude disturbance read as a torque
     observer_conditions.{json,md}
                              (21)/(31) checked on the measured disturbance rates
@@ -58,6 +59,9 @@ FIGURE_CONFIGS = (
     ("paper", "ideal", NO_DERIVATIVE, 0.01),
 )
 SWEEP_A_P = (3.5, 25.0, 100.0, 400.0, 1600.0)  # attitude gain a_p of (32)
+# Attitude observer (30) gains (ρ1, ρ2) and the scenarios of observer_gain_sweep().
+SWEEP_RHO = ((5.0, 2.0), (10.0, 20.0), (20.0, 50.0), (30.0, 100.0), (30.0, 200.0), (40.0, 400.0))
+SWEEP_SCENARIOS = ("paper", "hexagon_ring", "randomized_params")
 
 TABLE_COLUMNS = (
     "gains",
@@ -136,8 +140,8 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
         progress: show a tqdm bar over the runs (no bar if tqdm is missing).
 
     Returns:
-        ``{"meta", "rows", "gain_sweep", "torque_reading", "observer_conditions",
-        "observer_accuracy"}``;
+        ``{"meta", "rows", "gain_sweep", "observer_sweep", "torque_reading",
+        "observer_conditions", "observer_accuracy"}``;
         ``meta`` and ``rows`` are what ``metrics.json`` holds.
     """
     out = Path(out)
@@ -162,6 +166,10 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
     _write_json(out / "gain_sweep.json", {"meta": meta, "rows": sweep})
     (out / "gain_sweep.md").write_text(format_gain_sweep(sweep, meta), encoding="utf-8")
 
+    obs_sweep = observer_gain_sweep(duration=duration, progress=progress)
+    _write_json(out / "observer_sweep.json", {"meta": meta, "rows": obs_sweep})
+    (out / "observer_sweep.md").write_text(format_observer_sweep(obs_sweep, meta), encoding="utf-8")
+
     torque = torque_reading(duration=duration, progress=progress)
     _write_json(out / "torque_reading.json", {"meta": meta, "rows": torque})
     (out / "torque_reading.md").write_text(format_torque_reading(torque, meta), encoding="utf-8")
@@ -185,6 +193,7 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
 
     result.update(
         gain_sweep=sweep,
+        observer_sweep=obs_sweep,
         torque_reading=torque,
         observer_conditions=conditions,
         observer_accuracy=accuracy,
@@ -222,6 +231,50 @@ def attitude_gain_sweep(
                 "base": base,
                 "a_p": float(a_p),
                 "a_d": a_d,
+                "rho1": g.rho1,
+                "rho2": g.rho2,
+                "control_period": control_period,
+                **ro.metrics(WINDOW),
+            }
+        )
+    return rows
+
+
+def observer_gain_sweep(
+    rho_values: Sequence[tuple[float, float]] = SWEEP_RHO,
+    scenarios: Sequence[str] = SWEEP_SCENARIOS,
+    *,
+    base: str = "default",
+    control_period: float = 0.01,
+    duration: float | None = None,
+    seed: int = 0,
+    progress: bool = False,
+) -> list[dict[str, Any]]:
+    """Sweep the attitude observer (30) gains ρ1, ρ2 over several scenarios, coupled plant.
+
+    Every other gain (position loop, attitude loop, position observer, derivative
+    source, cone limit) is the ``base`` preset's; each scenario runs for its own
+    duration (or ``duration``) with randomisation ``seed``. One row per
+    (scenario, ρ1, ρ2) with the rollout's metrics, grouped by scenario.
+    """
+    cases = [(name, rho) for name in scenarios for rho in rho_values]
+    rows = []
+    for name, (rho1, rho2) in _bar(cases, progress, "observer gain sweep"):
+        g = PRESETS[base].replace(rho1=float(rho1), rho2=float(rho2))
+        ro = simulate(
+            name,
+            plant="coupled",
+            gains=g,
+            control_period=control_period,
+            duration=duration,
+            seed=seed,
+        )
+        rows.append(
+            {
+                "base": base,
+                "scenario": name,
+                "n_agents": ro.scenario.n_agents,
+                "seed": seed,
                 "rho1": g.rho1,
                 "rho2": g.rho2,
                 "control_period": control_period,
@@ -498,6 +551,49 @@ def format_gain_sweep(rows: Sequence[dict[str, Any]], meta: dict[str, Any] | Non
         "(position loop and position observer as printed; attitude observer ρ1, ρ2 as shown).\n"
     )
     return _header(meta, "Attitude-gain sweep") + "\n".join(lines) + note
+
+
+def format_observer_sweep(
+    rows: Sequence[dict[str, Any]], meta: dict[str, Any] | None = None
+) -> str:
+    """The attitude-observer sweep as a markdown table."""
+    cols = (
+        "scenario",
+        "ρ1",
+        "ρ2",
+        "Tc ms",
+        "T*5cm s",
+        "T*1cm s",
+        "RMS E_f final m",
+        "RMS E_c final m",
+        "RMS obs err d'",
+        "duration s",
+        "diverged / crash reason",
+    )
+    lines = _md_head(cols)
+    for r in rows:
+        cells = [
+            r["scenario"],
+            f"{r['rho1']:g}",
+            f"{r['rho2']:g}",
+            _ms(r["control_period"]),
+            _time(r["convergence_time_5cm"]),
+            _time(r["convergence_time_1cm"]),
+            _num(r["formation_error_rms_final"]),
+            _num(r["centroid_error_rms_final"]),
+            _num(r["observer_error_rms_attitude"]),
+            f"{r['duration']:g}",
+            _status(r),
+        ]
+        lines.append(_md_row(cells))
+    base = rows[0]["base"] if rows else "default"
+    seed = rows[0]["seed"] if rows else 0
+    note = (
+        f"\n\nCoupled plant, every gain except ρ1, ρ2 from the {base!r} preset, seed {seed};"
+        f" each scenario at its own duration. RMS over the final {WINDOW:g} s; RMS obs err d':"
+        " ‖d̂' − d'‖ (rad/s², all agents and axes) over that window.\n"
+    )
+    return _header(meta, "Attitude-observer sweep") + "\n".join(lines) + note
 
 
 def format_torque_reading(
@@ -920,9 +1016,11 @@ __all__ = [
     "Config",
     "attitude_gain_sweep",
     "configurations",
+    "format_observer_sweep",
     "format_table",
     "observer_accuracy",
     "observer_conditions",
+    "observer_gain_sweep",
     "plot_error_vs_time",
     "plot_rollout",
     "reproduce",
