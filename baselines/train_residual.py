@@ -40,6 +40,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=0.1, help="residual scale (fraction of the box)")
     p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
+    p.add_argument("--penalty", type=float, default=1.0, help="reward cost of ‖residual‖²")
     p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
     p.add_argument("--n-steps", type=int, default=256)
     p.add_argument("--batch-size", type=int, default=8192)
@@ -73,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         args.scenario, num_envs=args.num_envs, max_cycles=lengths, reward_mode=args.reward_mode
     )
     venv.seed(args.seed)
-    env = venv if args.scratch else ResidualVecEnv(venv, scale=args.scale)
+    env = venv if args.scratch else ResidualVecEnv(venv, scale=args.scale, penalty=args.penalty)
     # Returns are normalised for the critic only (training-time); observations
     # are left raw so the saved policy runs on the env as it is.
     env = VecNormalize(VecMonitor(env), norm_obs=False, norm_reward=True, gamma=args.gamma)
@@ -117,14 +118,16 @@ def main(argv: list[str] | None = None) -> int:
         "hyperparameters": {
             k: getattr(args, k)
             for k in ("num_envs", "n_steps", "batch_size", "epochs", "lr", "gamma",
-                      "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode", "sde")
+                      "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode", "sde",
+                      "penalty")
         },
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
-    if meta["scale"] is None:
+    if args.scratch:  # residual-only settings do not apply
         del meta["scale"]
+        del meta["hyperparameters"]["penalty"]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     print(f"saved {out} after {wall:.0f} s")
     return 0

@@ -1,0 +1,59 @@
+"""Plot the SB3 training logs (progress.csv) of the shipped baselines.
+
+python baselines/plot_training.py --out docs/figures/training_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def read(path: Path) -> dict[str, list[float]]:
+    cols: dict[str, list[float]] = {}
+    with path.open(encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            for k, v in row.items():
+                cols.setdefault(k, []).append(float(v) if v not in ("", None) else float("nan"))
+    return cols
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", default="docs/figures/training_curves.png")
+    args = p.parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=90)
+    for name in ("residual_ppo", "ppo_scratch"):
+        log = HERE / "weights" / name / "progress.csv"
+        if not log.is_file():
+            print(f"missing {log}", file=sys.stderr)
+            return 2
+        cols = read(log)
+        steps = cols["time/total_timesteps"]
+        axes[0].plot(steps, cols["rollout/ep_rew_mean"], label=name)
+        axes[1].plot(steps, cols.get("train/explained_variance", [float("nan")] * len(steps)),
+                     label=name)  # fmt: skip
+    axes[0].set(xlabel="agent-steps", ylabel="episode return (per agent)", title="training return")
+    axes[0].set_yscale("symlog")
+    axes[1].set(xlabel="agent-steps", ylabel="explained variance", title="critic fit")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
