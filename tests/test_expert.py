@@ -99,3 +99,9 @@ def test_linear_consensus_is_slower_than_the_finite_time_law() -> None:
         times[name] = t_conv
     assert times["expert"] is not None and times["linear-consensus"] is not None
     assert times["expert"] < times["linear-consensus"]
+
+
+def test_simulate_reports_progress() -> None:
+    seen: list[int] = []
+    qf.simulate("paper", duration=0.1, progress=seen.append)
+    assert seen == list(range(1, 11))

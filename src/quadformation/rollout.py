@@ -242,6 +242,8 @@ def simulate(
         if core.mode == "acceleration":
             log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
         record(k + 1)
+        if progress is not None:
+            progress(k + 1)
         if term[0]:
             crashed = _reason(info["crash_reason"][0])
             T = k + 2
