@@ -82,6 +82,7 @@ class Rollout:
             "min_separation": metrics.min_separation(self.positions),
             "crashed": self.crashed,
             "saturated_fraction": self.saturated_fraction,
+            "action_clipped_fraction": self.clipped_fraction,
             "diverged": bool(
                 (not finite) or self.crashed != "" or not steady < metrics.DIVERGENCE_ERROR
             ),
