@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -160,15 +162,23 @@ def test_write_mp4_odd_size(scenario, tmp_path):
     frames = _frames(scenario, 5, width=161, height=121)
     path = write_video(iter(frames), str(tmp_path / "team.mp4"), fps=10)
     assert path.stat().st_size > 0
-    reader = iio.get_reader(path, format="FFMPEG")
-    try:
-        # Index frames explicitly: iterating past the end makes the legacy reader
-        # restart ffmpeg and leak its pipes (a ResourceWarning).
-        back = [reader.get_data(i) for i in range(reader.count_frames())]
-    finally:
-        reader.close()
-    assert len(back) == len(frames)
-    assert back[0].shape == (122, 162, 3)
+    # Read back in a child process: imageio's ffmpeg readers leave pipes for the
+    # garbage collector, and that ResourceWarning would fail this run under
+    # filterwarnings = error at a random later point.
+    probe = (
+        "import sys, imageio.v2 as iio\n"
+        "r = iio.get_reader(sys.argv[1], format='FFMPEG')\n"
+        "n = r.count_frames()\n"
+        "print(n, *r.get_data(0).shape)\n"
+        "r.close()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe, str(path)], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    n, h, w, c = (int(v) for v in out.stdout.split())
+    assert n == len(frames)
+    assert (h, w, c) == (122, 162, 3)  # padded to even sizes
 
 
 def test_write_video_rejects_bad_input(scenario, tmp_path):

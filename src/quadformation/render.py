@@ -423,3 +423,16 @@ def write_video(frames: Iterable[np.ndarray], path: str | Path, *, fps: int = 25
     if writer is None:
         raise ValueError("frames: expected at least one frame, got none")
     return path
+
+
+def follow(renderer: TeamRenderer | None, scenario: Any, mode: str, state: Any) -> TeamRenderer:
+    """Feed env 0 of a world state to ``renderer`` (made on first use), as the envs do.
+
+    The trails restart when the state is fresh from a reset (step count 0).
+    """
+    if renderer is None:
+        renderer = TeamRenderer(scenario, mode=mode)
+    if state.steps[0] == 0:
+        renderer.reset()
+    renderer.update(state.x[0], float(state.t[0]))
+    return renderer

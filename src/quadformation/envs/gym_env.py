@@ -84,15 +84,9 @@ class CentralizedFormationEnv(gymnasium.Env):
     def _render_update(self) -> None:
         if self.render_mode is None:
             return
-        if self._renderer is None:
-            from ..render import TeamRenderer
+        from ..render import follow
 
-            self._renderer = TeamRenderer(self.scenario, mode=self.render_mode)
-        s = self.core.state
-        if s is not None:
-            if s.steps[0] == 0:
-                self._renderer.reset()
-            self._renderer.update(s.x[0], float(s.t[0]))
+        self._renderer = follow(self._renderer, self.scenario, self.render_mode, self.core.state)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
