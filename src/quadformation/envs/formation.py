@@ -19,7 +19,28 @@ from .core import CRASH_REASONS, build_core
 OBS_BOUND = np.float32(1e9)
 
 
-class FormationEnv(ParallelEnv):
+class RenderingMixin:
+    """Renderer bookkeeping shared by the ParallelEnv and the Gymnasium view."""
+
+    render_mode: str | None
+    scenario: Scenario
+    core: Any
+    _renderer: Any = None
+
+    def _render_update(self) -> None:
+        if self.render_mode is None:
+            return
+        from ..render import follow
+
+        self._renderer = follow(self._renderer, self.scenario, self.render_mode, self.core.state)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class FormationEnv(RenderingMixin, ParallelEnv):
     """Distributed formation flight of n quadrotors tracking a leader's reference.
 
     ## Description
@@ -236,13 +257,6 @@ class FormationEnv(ParallelEnv):
         return self.core.global_state()[0]
 
     # -- rendering ---------------------------------------------------------------------------
-    def _render_update(self) -> None:
-        if self.render_mode is None:
-            return
-        from ..render import follow
-
-        self._renderer = follow(self._renderer, self.scenario, self.render_mode, self.core.state)
-
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             raise ValueError(
@@ -252,8 +266,3 @@ class FormationEnv(ParallelEnv):
         if self._renderer is None:
             raise RuntimeError("call reset() before render()")
         return self._renderer.render()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

@@ -16,10 +16,10 @@ from gymnasium import spaces
 
 from ..scenario import Scenario
 from .core import CRASH_REASONS, build_core
-from .formation import OBS_BOUND
+from .formation import OBS_BOUND, RenderingMixin
 
 
-class CentralizedFormationEnv(gymnasium.Env):
+class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
     """Joint-observation, joint-action view of ``formation_v0``.
 
     Keyword arguments are those of ``FormationEnv`` (``envs.core.build_core``);
@@ -81,21 +81,9 @@ class CentralizedFormationEnv(gymnasium.Env):
         self._render_update()
         return obs.reshape(-1), float(rew[0].mean()), bool(term[0]), bool(trunc[0]), out
 
-    def _render_update(self) -> None:
-        if self.render_mode is None:
-            return
-        from ..render import follow
-
-        self._renderer = follow(self._renderer, self.scenario, self.render_mode, self.core.state)
-
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
         if self._renderer is None:
             raise RuntimeError("call reset() before render()")
         return self._renderer.render()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
