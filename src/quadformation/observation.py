@@ -32,7 +32,6 @@ from numba import njit
 from ._types import Float32Array, FloatArray
 from .scenario import Scenario
 
-OWN = 0
 SLOT = 8
 _PARTS_FIXED = (
     ("own_velocity", 3),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -14,8 +14,9 @@ from . import metrics
 from ._types import FloatArray
 from .control.expert import ExpertCore
 from .control.gains import Gains, get_gains
-from .envs.core import FormationCore
+from .envs.core import CRASH_REASONS, FormationCore
 from .scenario import Scenario, load_scenario
+from .world import team_errors
 
 PLANTS = {"coupled": "finite_time", "ideal": "ideal"}
 
@@ -55,7 +56,6 @@ class Rollout:
     crashed: str = ""
     saturated_fraction: float = 0.0
     clipped_fraction: float = 0.0
-    _metrics: dict[str, Any] | None = field(default=None, repr=False)
 
     def metrics(self, window: float = 10.0) -> dict[str, Any]:
         """The reproduction's metrics (units: s, m, N, deg); ``window`` is the final window."""
@@ -219,9 +219,10 @@ def simulate(
         log["velocities"][k] = s.x[0, :, 3:6]
         log["attitudes"][k] = s.x[0, :, 6:9]
         log["rates"][k] = s.x[0, :, 9:12]
-        e_f[k], e_c[k] = _errors(core)
 
     record(0)
+    e_f0, e_c0 = team_errors(s, sc)
+    e_f[0], e_c[0] = e_f0[0], e_c0[0]
     for k in range(steps):
         action = np.asarray(act(obs.reshape(n, -1)), dtype=np.float32).reshape(1, n, -1)
         if expert is not None:
@@ -243,10 +244,12 @@ def simulate(
         if core.mode == "acceleration":
             log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
         record(k + 1)
+        e_f[k + 1] = info["formation_error"][0]  # computed by the step itself
+        e_c[k + 1] = info["centroid_error"][0]
         if progress is not None:
             progress(k + 1)
         if term[0]:
-            crashed = _reason(info["crash_reason"][0])
+            crashed = CRASH_REASONS[int(info["crash_reason"][0])]
             T = k + 2
             break
     cut = slice(0, T)
@@ -281,16 +284,3 @@ def simulate(
         saturated_fraction=sat / max(1, n * (T - 1)),
         clipped_fraction=clipped / max(1, n * (T - 1)),
     )
-
-
-def _errors(core: FormationCore) -> tuple[float, float]:
-    from .world import team_errors
-
-    e_f, e_c = team_errors(core.state, core.scenario)  # type: ignore[arg-type]
-    return float(e_f[0]), float(e_c[0])
-
-
-def _reason(code: int) -> str:
-    from .envs.core import CRASH_REASONS
-
-    return CRASH_REASONS[int(code)]
