@@ -232,6 +232,28 @@ def test_sb3_residual_model(sb3_model: Path, tmp_path: Path) -> None:
     assert rows[0]["policy"] == str(residual) and rows[0]["return"]["mean"] is not None
 
 
+def test_observation_normalization_is_applied(sb3_model: Path, tmp_path: Path) -> None:
+    import shutil
+
+    normed = tmp_path / "normed.zip"
+    shutil.copy(sb3_model, normed)
+    core = make_core("paper", 2)
+    size = core.layout.size
+    mean = np.linspace(-1.0, 1.0, size)
+    var = np.linspace(0.5, 4.0, size)
+    spec = {"mean": mean.tolist(), "var": var.tolist(), "epsilon": 1e-8, "clip": 2.0}
+    normed.with_suffix(".json").write_text(
+        json.dumps({"kind": "policy", "observation_normalization": spec})
+    )
+    pol = bm.resolve_policy(normed, core)
+    plain = bm.resolve_policy(sb3_model, core)
+    obs = core.reset(seed=0).reshape(-1, size)
+    seen = np.clip((obs - mean) / np.sqrt(var + 1e-8), -2.0, 2.0).astype(np.float32)
+    assert np.any(np.abs((obs - mean) / np.sqrt(var)) > 2.0)  # the clip is exercised
+    np.testing.assert_array_equal(pol.act(obs), plain.act(seen))
+    assert not np.array_equal(pol.act(obs), plain.act(obs))
+
+
 def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
     import shutil
 
@@ -243,6 +265,23 @@ def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
         ({"kind": "residual"}, "scale=None"),
         ({"kind": "residual", "scale": -1}, "scale=-1"),
         ({"kind": "policy", "action_mode": "thrust_torque"}, "action_mode='thrust_torque'"),
+        ({"observation_normalization": [1, 2]}, "observation_normalization=\\[1, 2\\]"),
+        ({"observation_normalization": {"mean": [0.0], "var": [1.0]}}, "mean must be 41"),
+        (
+            {"observation_normalization": {"mean": [0.0] * 41, "var": [-1.0] * 41}},
+            "var must be 41 finite numbers >= 0",
+        ),
+        (
+            {
+                "observation_normalization": {
+                    "mean": [0.0] * 41,
+                    "var": [1.0] * 41,
+                    "epsilon": 1e-8,
+                    "clip": "big",
+                }
+            },
+            "clip='big'",
+        ),
     ):
         bad.with_suffix(".json").write_text(json.dumps(meta))
         with pytest.raises(ValueError, match=match):

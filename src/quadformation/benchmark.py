@@ -29,8 +29,14 @@ Policies
   :mod:`quadformation.envs.residual`) or ``"policy"`` (action = π(o)); ``scale``
   (> 0) is required for ``"residual"``. Optional keys: ``scenario`` (trained
   on), ``action_mode`` and ``absolute_observations`` (checked against the
-  benchmark env: a mismatch raises), and free-form provenance (``command``,
-  ``seed``, ``timesteps``…). Without the JSON file the model is a plain policy;
+  benchmark env: a mismatch raises), ``observation_normalization``
+  (``{"mean": [...], "var": [...], "epsilon": e, "clip": c}``: the model sees
+  ``clip((o − mean)/√(var + e), −c, c)``, the rule of SB3's ``VecNormalize``,
+  frozen at the end of training; the expert of a residual model sees the raw
+  ``o``), ``hold`` (an int ≥ 1, default 1: π is evaluated every ``hold``
+  control periods from the episode's start and held in between), and
+  free-form provenance (``command``, ``seed``, ``timesteps``…). Without the
+  JSON file the model is a plain policy;
 * an object with ``.reset(rows=None)`` and ``.act(obs_rows)``, used as is;
 * any callable ``obs_rows (R, obs_dim) float32 -> actions (R, A)`` in [-1, 1]
   (rows env-major: env b, agent i is row ``b·n + i``); it is stateless.
@@ -182,27 +188,96 @@ class CallablePolicy:
         return np.asarray(self.fn(obs), dtype=np.float32)
 
 
+@dataclass(frozen=True)
+class ObservationNormalizer:
+    """``clip((o − mean)/√(var + epsilon), −clip, clip)``: SB3 ``VecNormalize``'s rule, frozen."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    epsilon: float
+    clip: float
+
+    @classmethod
+    def from_metadata(cls, spec: Any, size: int, where: str) -> ObservationNormalizer:
+        """Validate the ``observation_normalization`` entry of a model's metadata."""
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"{where}: observation_normalization={spec!r}, expected an object")
+        arrays = {}
+        for key in ("mean", "var"):
+            try:
+                v = np.asarray(spec.get(key), dtype=np.float64)
+            except (TypeError, ValueError):
+                v = np.full(0, np.nan)
+            if v.shape != (size,) or not np.all(np.isfinite(v)) or (key == "var" and v.min() < 0):
+                raise ValueError(
+                    f"{where}: observation_normalization.{key} must be {size} finite numbers"
+                    + (" >= 0" if key == "var" else "")
+                )
+            arrays[key] = v
+        scalars = {}
+        for key in ("epsilon", "clip"):
+            x = spec.get(key)
+            bad = isinstance(x, bool) or not isinstance(x, int | float)
+            if bad or not (0 < x < math.inf):
+                raise ValueError(
+                    f"{where}: observation_normalization.{key}={x!r}, expected a number > 0"
+                )
+            scalars[key] = float(x)
+        return cls(arrays["mean"], arrays["var"], scalars["epsilon"], scalars["clip"])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        z = (obs - self.mean) / np.sqrt(self.var + self.epsilon)
+        return np.clip(z, -self.clip, self.clip).astype(np.float32)
+
+
 class SB3Policy:
     """An SB3 model, optionally as a residual on the expert.
 
-    ``act(o) = π(o)`` or, with ``scale``, ``clip(expert(o) + scale·π(o), −1, 1)``
-    (the rule of :class:`~quadformation.envs.residual.ResidualVecEnv`).
+    ``act(o) = π(n(o))`` or, with ``scale``, ``clip(expert(o) + scale·π(n(o)), −1, 1)``
+    (the rule of :class:`~quadformation.envs.residual.ResidualVecEnv`), where
+    ``n`` is the model's frozen observation normalisation (identity if none).
+    With ``hold`` > 1, π is evaluated at the first step of an episode and every
+    ``hold`` steps after it, and held in between (the expert runs every step).
     """
 
-    def __init__(self, model: Any, core: FormationCore, scale: float | None = None) -> None:
+    def __init__(
+        self,
+        model: Any,
+        core: FormationCore,
+        scale: float | None = None,
+        normalizer: ObservationNormalizer | None = None,
+        hold: int = 1,
+    ) -> None:
         self.model = model
         self.scale = scale
+        self.normalizer = normalizer
+        self.hold = hold
         self.expert = ExpertPolicy(core) if scale is not None else None
+        self._pi: np.ndarray | None = None
+        self._age = np.zeros(core.batch * core.n_agents, dtype=np.int64)
 
     def reset(self, rows: np.ndarray | None = None) -> None:
-        """Clear the expert's observer state (residual models); π is feed-forward."""
+        """Clear the expert's observer state (residual models) and the held π."""
         if self.expert is not None:
             self.expert.reset(rows)
+        self._age[slice(None) if rows is None else rows] = 0
+
+    def _policy(self, obs: np.ndarray) -> np.ndarray:
+        seen = obs if self.normalizer is None else self.normalizer(obs)
+        pi, _ = self.model.predict(seen, deterministic=True)
+        return np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        pi, _ = self.model.predict(obs, deterministic=True)
-        pi = np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
+        if self.hold == 1 or self._pi is None or self._pi.shape[0] != obs.shape[0]:
+            self._pi = self._policy(obs)
+            self._age = np.zeros(obs.shape[0], dtype=np.int64)
+        else:
+            due = np.flatnonzero(self._age % self.hold == 0)
+            if due.size:
+                self._pi[due] = self._policy(obs[due])
+        self._age += 1
+        pi = self._pi
         if self.expert is None:
             return np.clip(pi, -1.0, 1.0)
         return combine_residual(self.expert.act(obs), pi, self.scale)
@@ -243,6 +318,9 @@ def read_model_metadata(path: str | Path) -> dict[str, Any]:
     kind = meta.get("kind", "policy")
     if kind not in MODEL_KINDS:
         raise ValueError(f"model metadata {str(meta_path)!r}: kind={kind!r} not in {MODEL_KINDS}")
+    hold = meta.get("hold", 1)
+    if isinstance(hold, bool) or not isinstance(hold, int) or hold < 1:
+        raise ValueError(f"model metadata {str(meta_path)!r}: hold={hold!r}, expected an int >= 1")
     if kind == "residual":
         scale = meta.get("scale")
         if (
@@ -287,7 +365,12 @@ def _load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) ->
             "or action mode)"
         )
     scale = float(meta["scale"]) if meta["kind"] == "residual" else None
-    return SB3Policy(model, core, scale)
+    norm = meta.get("observation_normalization")
+    if norm is not None:
+        norm = ObservationNormalizer.from_metadata(
+            norm, core.layout.size, f"model metadata {str(path.with_suffix('.json'))!r}"
+        )
+    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)))
 
 
 def _allowed_policies() -> str:
