@@ -28,6 +28,7 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
 from quadformation.envs.residual import ResidualVecEnv
+from quadformation.learn import ErrorResidualPolicy, policy_kwargs_for
 
 HERE = Path(__file__).resolve().parent
 
@@ -35,12 +36,20 @@ HERE = Path(__file__).resolve().parent
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--scenario", default="train_mix", help="training scenario (default train_mix)")
-    p.add_argument("--timesteps", type=int, default=4_000_000, help="agent-steps of experience")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=4_000_000,
+        help="learner steps × rows (each is --hold env agent-steps)",
+    )
     p.add_argument("--num-envs", type=int, default=64, help="envs per batch (rows = envs × agents)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=0.1, help="residual scale (fraction of the box)")
     p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
     p.add_argument("--penalty", type=float, default=1.0, help="reward cost of ‖residual‖²")
+    p.add_argument(
+        "--hold", type=int, default=1, help="control periods each residual is held (residual only)"
+    )
     p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
     p.add_argument("--n-steps", type=int, default=256)
     p.add_argument("--batch-size", type=int, default=8192)
@@ -53,6 +62,20 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--target-kl", type=float, default=0.005)
     p.add_argument("--reward-mode", default="team", choices=["team", "local"])
     p.add_argument("--sde", action="store_true", help="state-dependent exploration (gSDE)")
+    p.add_argument(
+        "--raw-obs",
+        action="store_true",
+        help="feed raw observations to an MlpPolicy (default: VecNormalize running statistics,\n"
+        "frozen into the model's JSON at the end). The 'error' policy always sees raw\n"
+        "observations: it scales them itself and a shifted mean would move its zero",
+    )
+    p.add_argument(
+        "--policy",
+        default="error",
+        choices=["error", "mlp"],
+        help="residual network: 'error' (quadformation.learn.ErrorResidualPolicy, zero at\n"
+        "the formation) or 'mlp' (SB3's MlpPolicy on the whole observation)",
+    )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
     p.add_argument("--tensorboard", action="store_true")
@@ -61,6 +84,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
+    if args.scratch and args.hold != 1:
+        raise SystemExit(f"--hold={args.hold}: holding is for the residual only, not --scratch")
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -74,12 +99,26 @@ def main(argv: list[str] | None = None) -> int:
         args.scenario, num_envs=args.num_envs, max_cycles=lengths, reward_mode=args.reward_mode
     )
     venv.seed(args.seed)
-    env = venv if args.scratch else ResidualVecEnv(venv, scale=args.scale, penalty=args.penalty)
-    # Returns are normalised for the critic only (training-time); observations
-    # are left raw so the saved policy runs on the env as it is.
-    env = VecNormalize(VecMonitor(env), norm_obs=False, norm_reward=True, gamma=args.gamma)
+    env = (
+        venv
+        if args.scratch
+        else ResidualVecEnv(venv, scale=args.scale, penalty=args.penalty, hold=args.hold)
+    )
+    # Returns are normalised for the critic (training-time only). Observations
+    # are standardised with running statistics unless --raw-obs: raw, they mix
+    # metres, m/s and radians over two orders of magnitude and saturate the
+    # tanh layers, so the network's output barely depends on the state. The
+    # statistics are frozen into the JSON at the end and applied by the
+    # benchmark's loader; the residual wrapper's expert sits inside and sees raw
+    # observations.
+    normalize = not args.raw_obs and (args.scratch or args.policy == "mlp")
+    env = VecNormalize(VecMonitor(env), norm_obs=normalize, norm_reward=True, gamma=args.gamma)
+    if args.scratch or args.policy == "mlp":
+        policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
+    else:
+        policy, policy_kwargs = ErrorResidualPolicy, policy_kwargs_for(venv.core.layout)
     model = PPO(
-        "MlpPolicy",
+        policy,
         env,
         n_steps=args.n_steps,
         batch_size=args.batch_size,
@@ -90,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         ent_coef=args.ent_coef,
         target_kl=args.target_kl,
         use_sde=args.sde,
-        policy_kwargs={"net_arch": [128, 128], "log_std_init": args.log_std_init},
+        policy_kwargs={**policy_kwargs, "log_std_init": args.log_std_init},
         seed=args.seed,
         device="cpu",
         verbose=0,
@@ -98,8 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.scratch:
         # Start as the expert: zero-mean residual (last layer of the actor at zero).
         with torch.no_grad():
-            model.policy.action_net.weight.zero_()
-            model.policy.action_net.bias.zero_()
+            for p in model.policy.action_net.parameters():
+                p.zero_()
     log_dir = out.with_suffix("")
     formats = ["csv", "stdout"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(log_dir), formats))
@@ -110,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = {
         "kind": "policy" if args.scratch else "residual",
         "scale": None if args.scratch else args.scale,
+        "hold": 1 if args.scratch else args.hold,
         "scenario": args.scenario,
         "episode_seconds": args.episode_seconds,
         "timesteps": args.timesteps,
@@ -119,12 +159,19 @@ def main(argv: list[str] | None = None) -> int:
             k: getattr(args, k)
             for k in ("num_envs", "n_steps", "batch_size", "epochs", "lr", "gamma",
                       "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode", "sde",
-                      "penalty")
+                      "penalty", "raw_obs", "policy")
         },
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
+    if normalize:
+        meta["observation_normalization"] = {
+            "mean": env.obs_rms.mean.tolist(),
+            "var": env.obs_rms.var.tolist(),
+            "epsilon": float(env.epsilon),
+            "clip": float(env.clip_obs),
+        }
     if args.scratch:  # residual-only settings do not apply
         del meta["scale"]
         del meta["hyperparameters"]["penalty"]

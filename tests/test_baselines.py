@@ -45,14 +45,92 @@ def test_zero_residual_flies_exactly_like_the_expert() -> None:
     np.testing.assert_array_equal(obs_r, obs_e)
 
 
+def test_held_residual_is_the_expert_plus_a_constant_for_hold_periods() -> None:
+    hold, kw = 4, {"time": {"duration": 0.25}}  # 25 periods: the episode ends inside a hold
+    res = ResidualVecEnv(qf.make_sb3_vec_env("paper", num_envs=2, **kw), scale=0.2, hold=hold)
+    ref = qf.make_sb3_vec_env("paper", num_envs=2, **kw)
+    res.seed(3)
+    ref.seed(3)
+    obs_r, obs_e = res.reset(), ref.reset()
+    expert = qf.ExpertPolicy(ref)
+    rng = np.random.default_rng(0)
+    period = 0
+    for _ in range(7):  # 28 periods
+        pi = rng.uniform(-1, 1, (6, 3)).astype(np.float32)
+        obs_r, rew_r, done_r, info_r = res.step(pi)
+        total, ended, first = np.zeros(6), np.zeros(6, bool), None
+        for _ in range(hold):
+            obs_e, rew_e, done_e, info_e = ref.step(np.clip(expert.act(obs_e) + 0.2 * pi, -1, 1))
+            if done_e.any():
+                expert.reset(np.flatnonzero(done_e))
+            period += 1
+            total[~ended] += rew_e[~ended]
+            if done_e.any() and first is None:
+                first = info_e
+            ended |= done_e
+        np.testing.assert_array_equal(obs_r, obs_e)
+        np.testing.assert_allclose(rew_r, total, rtol=1e-6)
+        np.testing.assert_array_equal(done_r, ended)
+        if ended.any():
+            assert period == 28 and first is not None  # 25 is inside the 7th hold
+            for r in range(6):
+                np.testing.assert_array_equal(
+                    info_r[r]["terminal_observation"], first[r]["terminal_observation"]
+                )
+                assert info_r[r]["TimeLimit.truncated"] is True
+    assert ended.all()
+
+
 def test_residual_rejects_bad_scale_and_nan() -> None:
     venv = qf.make_sb3_vec_env("paper", num_envs=1)
     with pytest.raises(ValueError, match="scale"):
         ResidualVecEnv(venv, scale=0.0)
+    for hold in (0, 2.5, True):
+        with pytest.raises(ValueError, match=f"hold={hold!r}"):
+            ResidualVecEnv(venv, hold=hold)
     res = ResidualVecEnv(venv)
     res.reset()
     with pytest.raises(ValueError, match="finite"):
         res.step(np.full((3, 3), np.nan, np.float32))
+
+
+def test_error_policy_is_zero_and_odd_in_the_errors(tmp_path: Path) -> None:
+    from quadformation.learn import ErrorResidualPolicy, error_indices, policy_kwargs_for
+
+    venv = qf.make_sb3_vec_env("hexagon_ring", num_envs=2)
+    layout = venv.core.layout
+    model = PPO(
+        ErrorResidualPolicy, venv, policy_kwargs=policy_kwargs_for(layout), n_steps=32,
+        batch_size=64, n_epochs=1, seed=0, device="cpu",
+    )  # fmt: skip
+    assert np.all(model.predict(venv.reset(), deterministic=True)[0] == 0)  # starts as the expert
+    with torch.no_grad():
+        model.policy.action_net.weight.normal_(0.0, 0.3)
+    venv.seed(1)
+    obs = venv.reset()
+    leader, errors, _ = error_indices(layout)
+    err = np.zeros(obs.shape[1], bool)
+    err[leader + errors] = True
+    assert not err[layout.parts()["own_velocity"]].any()
+    zeroed, flipped = obs.copy(), obs.copy()
+    zeroed[:, err] = 0.0
+    flipped[:, err] *= -1.0
+
+    def mean(o: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return model.policy.get_distribution(model.policy.obs_to_tensor(o)[0]).mode().numpy()
+
+    pi = mean(obs)
+    assert np.abs(pi).max() > 1e-3  # the test below is not about a zero network
+    np.testing.assert_array_equal(mean(zeroed), 0.0)
+    np.testing.assert_allclose(mean(flipped), -pi, atol=1e-6)
+    model.learn(64)
+    model.save(tmp_path / "m.zip")
+    again = PPO.load(tmp_path / "m.zip", device="cpu")
+    assert type(again.policy) is ErrorResidualPolicy
+    np.testing.assert_array_equal(
+        again.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
 
 
 # One quadrotor hovering with a true mass 30 % above nominal, on top of the expert

@@ -8,9 +8,18 @@ box (``policies.combine_residual``, the one deliberate clipping in the project).
 The base policy's observer state is reset for the rows of an env that
 auto-resets.
 
-``penalty`` (default 0) subtracts ``penalty · ‖π(o)‖²`` from each row's reward:
-a training-time regulariser that keeps the residual at zero wherever it does
-not pay for itself (the steady state, where the expert is already accurate).
+``hold`` (default 1) holds each residual for ``hold`` control periods while the
+base policy keeps running at every period: one learner step is ``hold`` env
+steps, its reward the sum of theirs. A residual held for 100 ms moves the team
+measurably, where a 10 ms one is lost in the return's variance (see
+docs/benchmark.md). If a row's episode ends inside the hold, the learner sees
+``done`` with that episode's terminal observation, info and summed reward; the
+remaining periods of the hold are already the new episode (their reward is
+not counted), so the next observation is that of the new episode.
+
+``penalty`` (default 0) subtracts ``penalty · ‖π(o)‖²`` from each env step's
+reward: a training-time regulariser that keeps the residual at zero wherever it
+does not pay for itself (the steady state, where the expert is already accurate).
 """
 
 from __future__ import annotations
@@ -27,13 +36,21 @@ class ResidualVecEnv(VecEnvWrapper):
     """Residual-action wrapper over :class:`~quadformation.envs.sb3.FormationSB3VecEnv`."""
 
     def __init__(
-        self, venv: Any, scale: float = 0.2, base: str = "expert", penalty: float = 0.0
+        self,
+        venv: Any,
+        scale: float = 0.2,
+        base: str = "expert",
+        penalty: float = 0.0,
+        hold: int = 1,
     ) -> None:
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
         if not (np.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"residual penalty={penalty!r}: must be finite and >= 0")
+        if isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1:
+            raise ValueError(f"residual hold={hold!r}: must be an int >= 1 (control periods)")
         self.penalty = float(penalty)
+        self.hold = int(hold)
         self._residual: np.ndarray | None = None
         super().__init__(venv)
         self.scale = float(scale)
@@ -56,15 +73,39 @@ class ResidualVecEnv(VecEnvWrapper):
         residual = np.asarray(actions, dtype=np.float32)
         if not np.all(np.isfinite(residual)):
             raise ValueError("residual actions must be finite")
-        base = self.expert_action()
+        if self._obs is None:
+            raise RuntimeError("call reset() first")
+        if residual.shape != self._obs.shape[:1] + self.action_space.shape:
+            raise ValueError(
+                f"residual actions have shape {residual.shape}; expected "
+                f"{self._obs.shape[:1] + self.action_space.shape}"
+            )
         self._residual = residual
-        self.venv.step_async(combine_residual(base, residual, self.scale))
 
-    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    def _env_step(self, residual: np.ndarray) -> tuple[Any, ...]:
+        self.venv.step_async(combine_residual(self.expert_action(), residual, self.scale))
         obs, rew, dones, infos = self.venv.step_wait()
-        if self.penalty and self._residual is not None:
-            rew = rew - self.penalty * np.einsum("ra,ra->r", self._residual, self._residual)
+        if self.penalty:
+            rew = rew - self.penalty * np.einsum("ra,ra->r", residual, residual)
         if dones.any():
             self.expert.reset(np.flatnonzero(dones))
         self._obs = obs
         return obs, rew, dones, infos
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        if self._residual is None:
+            raise RuntimeError("step_wait() called before step_async()")
+        residual, self._residual = self._residual, None
+        obs, rew, dones, infos = self._env_step(residual)
+        if self.hold == 1:
+            return obs, rew, dones, infos
+        total = rew.astype(np.float64)
+        ended = dones.copy()
+        for _ in range(self.hold - 1):
+            obs, rew, dones, step_infos = self._env_step(residual)
+            live = ~ended
+            total[live] += rew[live]
+            for r in np.flatnonzero(live):  # an ended row keeps its terminal info
+                infos[r] = step_infos[r]
+            ended |= dones
+        return obs, total.astype(np.float32), ended, infos

@@ -1,0 +1,138 @@
+"""The residual baseline's network: an actor that is exactly zero at the formation.
+
+:class:`ErrorResidualPolicy` is an SB3 ``ActorCriticPolicy`` for the residual of
+:mod:`quadformation.envs.residual`. Its actor sees only the agent's *errors*:
+the leader error and leader velocity error, and per neighbour slot the
+relative position and velocity errors weighted by ``mask·a_ij``, all of them
+zero when the team flies the formation along the reference. They pass through
+``symlog(x) = sign(x)·log(1 + |x|)`` and a tanh MLP whose layers (and output
+layer) have no bias, so the mean residual is an odd function of the errors and
+``π(0) = 0``: the residual cannot shift the expert's equilibrium, only act
+while there is an error to remove. (An unconstrained MLP learns near-constant
+per-agent offsets that leave a steady error; docs/benchmark.md.) The critic
+sees the whole observation through ``symlog`` and an ordinary MLP.
+
+Needs the ``rl`` extra (torch, stable-baselines3); ``PPO.load`` imports this
+module to rebuild a saved model.
+"""
+
+from __future__ import annotations
+
+from itertools import pairwise
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.policies import ActorCriticPolicy
+from torch import nn
+
+from .observation import SLOT, ObsLayout
+
+
+def error_indices(layout: ObsLayout) -> tuple[list[int], list[int], list[int]]:
+    """Indices of the error entries in an observation of ``layout``.
+
+    Returns ``(leader, slot_errors, slot_weights)``: the 6 leader-error entries,
+    the 6·K neighbour error entries (slot k's relative position and velocity),
+    and for each of those the index of its slot's ``mask`` and ``a_ij``
+    (as two interleaved lists: ``slot_weights[2m]`` = mask, ``[2m+1]`` = a_ij
+    of slot_errors[m]).
+    """
+    parts = layout.parts()
+    leader = [*range(parts["leader_error"].start, parts["leader_error"].stop)]
+    leader += [*range(parts["leader_velocity"].start, parts["leader_velocity"].stop)]
+    errors, weights = [], []
+    for k in range(layout.max_in_degree):
+        base = layout.neighbours + SLOT * k
+        for j in range(2, SLOT):
+            errors.append(base + j)
+            weights += [base, base + 1]
+    return leader, errors, weights
+
+
+def symlog(x: th.Tensor) -> th.Tensor:
+    return th.sign(x) * th.log1p(th.abs(x))
+
+
+def _mlp(sizes: list[int], bias: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in pairwise(sizes):
+        layers += [nn.Linear(a, b, bias=bias), nn.Tanh()]
+    return nn.Sequential(*layers)
+
+
+class ErrorMlpExtractor(nn.Module):
+    """SB3 ``mlp_extractor``: a bias-free actor on the errors, a full critic."""
+
+    def __init__(self, feature_dim: int, indices: dict[str, list[int]], hidden: list[int]) -> None:
+        super().__init__()
+        self.register_buffer("leader", th.as_tensor(indices["leader"], dtype=th.long))
+        self.register_buffer("errors", th.as_tensor(indices["errors"], dtype=th.long))
+        w = th.as_tensor(indices["weights"], dtype=th.long).reshape(-1, 2)
+        self.register_buffer("mask_idx", w[:, 0].clone())
+        self.register_buffer("weight_idx", w[:, 1].clone())
+        n_in = len(indices["leader"]) + len(indices["errors"])
+        self.policy_net = _mlp([n_in, *hidden], bias=False)
+        self.value_net = _mlp([feature_dim, *hidden], bias=True)
+        self.latent_dim_pi = hidden[-1]
+        self.latent_dim_vf = hidden[-1]
+
+    def actor_input(self, obs: th.Tensor) -> th.Tensor:
+        gate = obs[:, self.mask_idx] * obs[:, self.weight_idx]
+        return symlog(th.cat([obs[:, self.leader], gate * obs[:, self.errors]], dim=1))
+
+    def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        return self.forward_actor(features), self.forward_critic(features)
+
+    def forward_actor(self, features: th.Tensor) -> th.Tensor:
+        return self.policy_net(self.actor_input(features))
+
+    def forward_critic(self, features: th.Tensor) -> th.Tensor:
+        return self.value_net(symlog(features))
+
+
+class ErrorResidualPolicy(ActorCriticPolicy):
+    """Actor-critic whose mean action is an odd function of the errors, 0 at 0.
+
+    ``policy_kwargs``: ``indices`` (from :func:`error_indices`, as a dict with
+    keys ``leader``, ``errors``, ``weights``) and ``hidden`` (layer widths,
+    default [64, 64]). The output layer starts at zero (the residual starts as
+    the expert) and has no bias. Works with the flatten features extractor
+    (the observation as is).
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        indices: dict[str, list[int]],
+        hidden: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self._indices = {k: [int(i) for i in v] for k, v in indices.items()}
+        self._hidden = [int(h) for h in (hidden or [64, 64])]
+        if kwargs.get("use_sde"):
+            raise ValueError("ErrorResidualPolicy supports Gaussian exploration only (no gSDE)")
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = ErrorMlpExtractor(self.features_dim, self._indices, self._hidden)
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)
+        width, dim = self.mlp_extractor.latent_dim_pi, self.action_space.shape[0]
+        self.action_net = nn.Linear(width, dim, bias=False)
+        nn.init.zeros_(self.action_net.weight)
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+
+def policy_kwargs_for(layout: ObsLayout, hidden: list[int] | None = None) -> dict[str, Any]:
+    """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``."""
+    leader, errors, weights = error_indices(layout)
+    return {
+        "indices": {"leader": leader, "errors": errors, "weights": weights},
+        "hidden": list(hidden or [64, 64]),
+    }
+
+
+__all__ = ["ErrorResidualPolicy", "error_indices", "policy_kwargs_for", "symlog"]
