@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -38,13 +39,16 @@ def main(argv: list[str] | None = None) -> int:
             print(f"missing {log}", file=sys.stderr)
             return 2
         cols = read(log)
-        steps = cols["time/total_timesteps"]
-        axes[0].plot(steps, cols["rollout/ep_rew_mean"], label=name)
+        meta = json.loads((HERE / "weights" / f"{name}.json").read_text(encoding="utf-8"))
+        hold = meta.get("hold", 1)  # one learner step = `hold` env steps
+        steps = [s * hold for s in cols["time/total_timesteps"]]
+        label = f"{name} (hold {hold})" if hold > 1 else name
+        axes[0].plot(steps, cols["rollout/ep_rew_mean"], label=label)
         axes[1].plot(steps, cols.get("train/explained_variance", [float("nan")] * len(steps)),
-                     label=name)  # fmt: skip
-    axes[0].set(xlabel="agent-steps", ylabel="episode return (per agent)", title="training return")
+                     label=label)  # fmt: skip
+    axes[0].set(xlabel="env agent-steps", ylabel="episode return (per row)", title="return")
     axes[0].set_yscale("symlog")
-    axes[1].set(xlabel="agent-steps", ylabel="explained variance", title="critic fit")
+    axes[1].set(xlabel="env agent-steps", ylabel="explained variance", title="critic fit")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()

@@ -254,6 +254,32 @@ def test_observation_normalization_is_applied(sb3_model: Path, tmp_path: Path) -
     assert not np.array_equal(pol.act(obs), plain.act(obs))
 
 
+def test_held_model_is_evaluated_every_hold_steps(sb3_model: Path, tmp_path: Path) -> None:
+    import shutil
+
+    held = tmp_path / "held.zip"
+    shutil.copy(sb3_model, held)
+    held.with_suffix(".json").write_text(json.dumps({"kind": "residual", "scale": 0.2, "hold": 3}))
+    core = make_core("paper", 2)
+    pol = bm.resolve_policy(held, core)
+    seen: list[int] = []
+    predict = pol.model.predict
+
+    def counting(obs, deterministic=True):
+        seen.append(len(obs))
+        return predict(obs, deterministic=deterministic)
+
+    pol.model.predict = counting
+    obs = core.reset(seed=0).reshape(-1, core.layout.size)
+    pol.reset()
+    for _ in range(7):
+        pol.act(obs)
+    assert seen == [6, 6, 6]  # steps 0, 3, 6
+    pol.reset(np.array([1, 4]))
+    pol.act(obs)
+    assert seen == [6, 6, 6, 2]  # only the reset rows start a new hold
+
+
 def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
     import shutil
 
@@ -265,6 +291,7 @@ def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
         ({"kind": "residual"}, "scale=None"),
         ({"kind": "residual", "scale": -1}, "scale=-1"),
         ({"kind": "policy", "action_mode": "thrust_torque"}, "action_mode='thrust_torque'"),
+        ({"kind": "policy", "hold": 0}, "hold=0"),
         ({"observation_normalization": [1, 2]}, "observation_normalization=\\[1, 2\\]"),
         ({"observation_normalization": {"mean": [0.0], "var": [1.0]}}, "mean must be 41"),
         (
