@@ -1,11 +1,17 @@
-"""Train the residual-PPO baseline (or the from-scratch PPO reference) with SB3.
+r"""Train the residual-PPO baseline (or the from-scratch PPO reference) with SB3.
 
 Residual: action = clip(expert + scale · π(o), −1, 1) (``quadformation.envs.residual``),
 with one shared policy over every agent of every env (the SB3 VecEnv presents
 agents as rows). From scratch (``--scratch``): action = π(o), same budget.
 
-    python baselines/train_residual.py                       # residual, defaults below
-    python baselines/train_residual.py --scratch --out baselines/weights/ppo_scratch.zip
+    python baselines/train_residual.py --threads 1     # the shipped residual-ppo (defaults)
+    python baselines/train_residual.py --scratch --raw-obs --timesteps 4000000 --n-steps 256 \
+        --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
+        --out baselines/weights/ppo_scratch.zip                # the shipped ppo
+
+The defaults are the shipped residual's: the 'error' actor of
+``quadformation.learn`` (zero at the formation), each residual held for 10
+control periods, scale 1.0 of the action box. docs/benchmark.md tells why.
 
 Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
 and a training log (progress.csv; TensorBoard with --tensorboard). Uses only the
@@ -39,27 +45,27 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--timesteps",
         type=int,
-        default=4_000_000,
+        default=5_000_000,
         help="learner steps × rows (each is --hold env agent-steps)",
     )
     p.add_argument("--num-envs", type=int, default=64, help="envs per batch (rows = envs × agents)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scale", type=float, default=0.1, help="residual scale (fraction of the box)")
+    p.add_argument("--scale", type=float, default=1.0, help="residual scale (fraction of the box)")
     p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
     p.add_argument("--penalty", type=float, default=1.0, help="reward cost of ‖residual‖²")
     p.add_argument(
-        "--hold", type=int, default=1, help="control periods each residual is held (residual only)"
+        "--hold", type=int, default=10, help="control periods each residual is held (--scratch: 1)"
     )
     p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
-    p.add_argument("--n-steps", type=int, default=256)
+    p.add_argument("--n-steps", type=int, default=128)
     p.add_argument("--batch-size", type=int, default=8192)
     p.add_argument("--epochs", type=int, default=3)
-    p.add_argument("--lr", type=float, default=3e-5)
+    p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--gae-lambda", type=float, default=0.95)
     p.add_argument("--ent-coef", type=float, default=0.0)
-    p.add_argument("--log-std-init", type=float, default=-2.0)
-    p.add_argument("--target-kl", type=float, default=0.005)
+    p.add_argument("--log-std-init", type=float, default=-1.0)
+    p.add_argument("--target-kl", type=float, default=0.02)
     p.add_argument("--reward-mode", default="team", choices=["team", "local"])
     p.add_argument("--sde", action="store_true", help="state-dependent exploration (gSDE)")
     p.add_argument(
@@ -84,8 +90,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    if args.scratch and args.hold != 1:
-        raise SystemExit(f"--hold={args.hold}: holding is for the residual only, not --scratch")
+    if args.scratch:
+        args.hold = 1  # the learner acts every period
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
