@@ -2,7 +2,7 @@ r"""Train the residual-PPO baseline (or the from-scratch PPO reference) with SB3
 
 Residual: action = clip(expert + scale · π(o), −1, 1) (``quadformation.envs.residual``),
 with one shared policy over every agent of every env (the SB3 VecEnv presents
-agents as rows). From scratch (``--scratch``): action = π(o), same budget.
+agents as rows). From scratch (``--scratch``): action = π(o), every period.
 
     python baselines/train_residual.py --threads 1     # the shipped residual-ppo (defaults)
     python baselines/train_residual.py --scratch --raw-obs --timesteps 4000000 --n-steps 256 \
@@ -110,13 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.scratch
         else ResidualVecEnv(venv, scale=args.scale, penalty=args.penalty, hold=args.hold)
     )
-    # Returns are normalised for the critic (training-time only). Observations
-    # are standardised with running statistics unless --raw-obs: raw, they mix
-    # metres, m/s and radians over two orders of magnitude and saturate the
-    # tanh layers, so the network's output barely depends on the state. The
+    # Returns are normalised for the critic (training-time only). An MlpPolicy's
+    # observations are standardised with running statistics unless --raw-obs
+    # (raw, they mix metres, m/s and radians over two orders of magnitude); the
     # statistics are frozen into the JSON at the end and applied by the
-    # benchmark's loader; the residual wrapper's expert sits inside and sees raw
-    # observations.
+    # benchmark's loader. The residual wrapper's expert sits inside and sees
+    # raw observations, as does the 'error' actor (it scales them itself).
     normalize = not args.raw_obs and (args.scratch or args.policy == "mlp")
     env = VecNormalize(VecMonitor(env), norm_obs=normalize, norm_reward=True, gamma=args.gamma)
     if args.scratch or args.policy == "mlp":
