@@ -97,8 +97,6 @@ class ResidualVecEnv(VecEnvWrapper):
             raise RuntimeError("step_wait() called before step_async()")
         residual, self._residual = self._residual, None
         obs, rew, dones, infos = self._env_step(residual)
-        if self.hold == 1:
-            return obs, rew, dones, infos
         total = rew.astype(np.float64)
         ended = dones.copy()
         for _ in range(self.hold - 1):
