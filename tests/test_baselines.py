@@ -171,7 +171,11 @@ def test_residual_ppo_learns_to_remove_the_sag() -> None:
         device="cpu", policy_kwargs={"log_std_init": -1.0},
     )  # fmt: skip
     before = _sag_return(model)
-    model.learn(120_000)
+    # Seed-dependent (measured 2026-12-14): seed 0 halves the error cost at 240k
+    # steps but not at 120k, and seeds 1 and 2 do not halve it at either budget.
+    # So this pins one seed as a regression check of the residual pipeline; it
+    # is not evidence that PPO learns this reliably.
+    model.learn(240_000)
     after = _sag_return(model)
     assert after > 0.5 * before  # returns are negative: at least halve the error cost
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from . import _vmath as vm
 from ._types import FloatArray
 
 ATTITUDE_UNITS = ("angular_acceleration", "torque")
@@ -259,7 +260,7 @@ def channel_value(
     """Axis ``k`` of the channel for env ``b``, agent ``i`` at time ``t``."""
     v = bias[b, i, k]
     for s in range(sinusoids.shape[2]):
-        v += sinusoids[b, i, s, 0, k] * math.sin(
+        v += sinusoids[b, i, s, 0, k] * vm.sin(
             sinusoids[b, i, s, 1, k] * t + sinusoids[b, i, s, 2, k]
         )
     for s in range(steps.shape[2]):

@@ -1,7 +1,8 @@
 """Quadrotor rigid-body dynamics of the paper, (2) and (3), and their integrators.
 
-One implementation of each equation, compiled with numba and batched by the
-caller over (batch, agent). The per-agent state is ``[p, v, Φ, Φ̇]`` (see
+One implementation of each equation, compiled with numba, on scalars (tuples
+of floats) so that the caller's loop over agents can be vectorised; the
+trigonometry is ``_vmath``'s. The per-agent state is ``[p, v, Φ, Φ̇]`` (see
 ``_types``). Inputs are the total thrust ``T`` (N) and the three rotational
 inputs ``τ`` (N, N, N·m/m: the paper's "rotational forces", multiplied by the
 arm length ``l`` for roll/pitch and by the force-to-moment factor ``c`` for yaw).
@@ -18,12 +19,10 @@ these functions (``disturbances.ATTITUDE_UNITS``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
-from . import disturbances as dist
+from . import _vmath as vm
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -34,6 +33,11 @@ from ._types import (
     FloatArray,
 )
 
+# Scalar tuples the compiled functions pass around (numba keeps them in registers).
+State = tuple[float, ...]  # the 12 state scalars [p, v, Φ, Φ̇]
+Vec3 = tuple[float, float, float]
+Dist = tuple[float, float, float, float, float, float]  # (δ_p, δ_q, δ_r, d_φ, d_θ, d_ψ)
+
 RK4 = 0
 SEMI_IMPLICIT_EULER = 1
 INTEGRATORS = {"rk4": RK4, "semi_implicit_euler": SEMI_IMPLICIT_EULER}
@@ -42,157 +46,111 @@ INTEGRATORS = {"rk4": RK4, "semi_implicit_euler": SEMI_IMPLICIT_EULER}
 @njit(cache=True, inline="always")
 def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Unit thrust axis in the world frame for Euler angles (φ, θ, ψ), from (2)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
+    sf, cf = vm.sincos(phi)
+    st, ct = vm.sincos(theta)
+    sp, cp = vm.sincos(psi)
     return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
 
 
 @njit(cache=True, inline="always")
-def derivative(
-    y: FloatArray,
-    thrust: float,
-    tau: FloatArray,
-    prm: FloatArray,
-    g: float,
-    dpos: FloatArray,
-    datt: FloatArray,
-    out: FloatArray,
-) -> None:
-    """Write ``ẏ`` of one agent into ``out``: (2) and (3).
+def derivative(y: State, axis: Vec3, a: float, wu: Vec3, d: Dist, g: float) -> State:
+    """``ẏ`` of one agent: (2) and (3).
 
-    ``y`` (12,) state, ``tau`` (3,), ``prm`` (N_PARAMS,) the true parameters,
-    ``dpos`` (3,) δ in m/s², ``datt`` (3,) d in rad/s².
+    ``y`` the 12 state scalars, ``axis`` the thrust direction of ``y``'s attitude
+    (:func:`thrust_direction`), ``a = T/m`` with the true mass, ``wu`` the
+    commanded angular accelerations ``(l·τ1/J1, l·τ2/J2, c·τ3/J3)`` with the true
+    parameters, ``d = (δ_p, δ_q, δ_r, d_φ, d_θ, d_ψ)`` in m/s² and rad/s².
     """
-    ex, ey, ez = thrust_direction(y[6], y[7], y[8])
-    a = thrust / prm[P_MASS]
-    for k in range(3):
-        out[k] = y[3 + k]
-        out[6 + k] = y[9 + k]
-    out[3] = a * ex + dpos[0]
-    out[4] = a * ey + dpos[1]
-    out[5] = a * ez - g + dpos[2]
-    out[9] = prm[P_ARM] * tau[0] / prm[P_J] + datt[0]
-    out[10] = prm[P_ARM] * tau[1] / prm[P_J + 1] + datt[1]
-    out[11] = prm[P_MOMENT] * tau[2] / prm[P_J + 2] + datt[2]
+    return (
+        y[3],
+        y[4],
+        y[5],
+        a * axis[0] + d[0],
+        a * axis[1] + d[1],
+        a * axis[2] - g + d[2],
+        y[9],
+        y[10],
+        y[11],
+        wu[0] + d[3],
+        wu[1] + d[4],
+        wu[2] + d[5],
+    )
 
 
 @njit(cache=True, inline="always")
-def _disturbances_at(
-    t: float,
-    b: int,
-    i: int,
-    prm: FloatArray,
-    att_torque: bool,
-    dpos_bias: FloatArray,
-    dpos_sin: FloatArray,
-    dpos_steps: FloatArray,
-    datt_bias: FloatArray,
-    datt_sin: FloatArray,
-    datt_steps: FloatArray,
-    dpos: FloatArray,
-    datt: FloatArray,
-) -> None:
-    for k in range(3):
-        dpos[k] = dist.channel_value(dpos_bias, dpos_sin, dpos_steps, b, i, k, t)
-        d = dist.channel_value(datt_bias, datt_sin, datt_steps, b, i, k, t)
-        datt[k] = d / prm[P_J + k] if att_torque else d
+def _axpy(y: State, c: float, k: State) -> State:
+    """``y + c·k``, elementwise over the 12 state scalars."""
+    return (
+        y[0] + c * k[0],
+        y[1] + c * k[1],
+        y[2] + c * k[2],
+        y[3] + c * k[3],
+        y[4] + c * k[4],
+        y[5] + c * k[5],
+        y[6] + c * k[6],
+        y[7] + c * k[7],
+        y[8] + c * k[8],
+        y[9] + c * k[9],
+        y[10] + c * k[10],
+        y[11] + c * k[11],
+    )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float) -> State:
+    return derivative(y, thrust_direction(y[6], y[7], y[8]), a, wu, d, g)
+
+
+@njit(cache=True, inline="always")
 def substep(
-    y: FloatArray,
-    thrust: float,
-    tau: FloatArray,
-    prm: FloatArray,
+    y: State,
+    axis: Vec3,
+    a: float,
+    wu: Vec3,
+    d0: Dist,
+    d_mid: Dist,
+    d_end: Dist,
     g: float,
-    t: float,
     h: float,
     integrator: int,
-    b: int,
-    i: int,
-    att_torque: bool,
-    dpos_bias: FloatArray,
-    dpos_sin: FloatArray,
-    dpos_steps: FloatArray,
-    datt_bias: FloatArray,
-    datt_sin: FloatArray,
-    datt_steps: FloatArray,
-    scratch: FloatArray,
-) -> None:
-    """Advance one agent's state ``y`` in place by ``h`` seconds, inputs held.
+) -> State:
+    """One agent's state after ``h`` seconds with the inputs held; returns the new 12 scalars.
 
-    ``scratch`` is a (6, 12) work array. Disturbances are evaluated at each
-    stage time (RK4: t, t + h/2, t + h).
+    ``axis`` is the thrust direction of ``y`` (the caller has it already); ``a``
+    and ``wu`` as in :func:`derivative`. ``d0``, ``d_mid``, ``d_end`` are the
+    disturbances at t, t + h/2 and t + h, the RK4 stage times (semi-implicit
+    Euler uses ``d0`` only). Pure arithmetic on scalars, so a loop over agents
+    calling it vectorises.
     """
-    k1, k2, k3, k4, tmp = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
-    dpos = scratch[5, 0:3]
-    datt = scratch[5, 3:6]
-    _disturbances_at(
-        t,
-        b,
-        i,
-        prm,
-        att_torque,
-        dpos_bias,
-        dpos_sin,
-        dpos_steps,
-        datt_bias,
-        datt_sin,
-        datt_steps,
-        dpos,
-        datt,
-    )
-    derivative(y, thrust, tau, prm, g, dpos, datt, k1)
+    k1 = derivative(y, axis, a, wu, d0, g)
     if integrator == SEMI_IMPLICIT_EULER:
         # Velocities first, then positions with the new velocities (symplectic Euler).
-        for k in range(3):
-            y[3 + k] += h * k1[3 + k]
-            y[9 + k] += h * k1[9 + k]
-            y[k] += h * y[3 + k]
-            y[6 + k] += h * y[9 + k]
-        return
-    for k in range(STATE_DIM):
-        tmp[k] = y[k] + 0.5 * h * k1[k]
-    _disturbances_at(
-        t + 0.5 * h,
-        b,
-        i,
-        prm,
-        att_torque,
-        dpos_bias,
-        dpos_sin,
-        dpos_steps,
-        datt_bias,
-        datt_sin,
-        datt_steps,
-        dpos,
-        datt,
-    )
-    derivative(tmp, thrust, tau, prm, g, dpos, datt, k2)
-    for k in range(STATE_DIM):
-        tmp[k] = y[k] + 0.5 * h * k2[k]
-    derivative(tmp, thrust, tau, prm, g, dpos, datt, k3)
-    for k in range(STATE_DIM):
-        tmp[k] = y[k] + h * k3[k]
-    _disturbances_at(
-        t + h,
-        b,
-        i,
-        prm,
-        att_torque,
-        dpos_bias,
-        dpos_sin,
-        dpos_steps,
-        datt_bias,
-        datt_sin,
-        datt_steps,
-        dpos,
-        datt,
-    )
-    derivative(tmp, thrust, tau, prm, g, dpos, datt, k4)
-    for k in range(STATE_DIM):
-        y[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+        v0, v1, v2 = y[3] + h * k1[3], y[4] + h * k1[4], y[5] + h * k1[5]
+        w0, w1, w2 = y[9] + h * k1[9], y[10] + h * k1[10], y[11] + h * k1[11]
+        return (
+            y[0] + h * v0,
+            y[1] + h * v1,
+            y[2] + h * v2,
+            v0,
+            v1,
+            v2,
+            y[6] + h * w0,
+            y[7] + h * w1,
+            y[8] + h * w2,
+            w0,
+            w1,
+            w2,
+        )
+    k2 = _derivative_at(_axpy(y, 0.5 * h, k1), a, wu, d_mid, g)
+    k3 = _derivative_at(_axpy(y, 0.5 * h, k2), a, wu, d_mid, g)
+    k4 = _derivative_at(_axpy(y, h, k3), a, wu, d_end, g)
+    y = _axpy(y, h / 6.0, k1)
+    y = _axpy(y, h / 3.0, k2)
+    y = _axpy(y, h / 3.0, k3)
+    return _axpy(y, h / 6.0, k4)
+
+
+_NO_DIST = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @njit(cache=True)
@@ -202,39 +160,26 @@ def _integrate_open_loop(
     tau: FloatArray,
     params: FloatArray,
     g: float,
-    t0: float,
     h: float,
     n_steps: int,
     integrator: int,
 ) -> None:
-    nb, na = x.shape[0], x.shape[1]
-    zb = np.zeros((nb, na, 3))
-    zs = np.zeros((nb, na, 0, 3, 3))
-    zt = np.zeros((nb, na, 0, 4))
-    scratch = np.zeros((6, STATE_DIM))
-    for b in range(nb):
-        for i in range(na):
-            for s in range(n_steps):
-                substep(
-                    x[b, i],
-                    thrust[b, i],
-                    tau[b, i],
-                    params[b, i],
-                    g,
-                    t0 + s * h,
-                    h,
-                    integrator,
-                    b,
-                    i,
-                    False,
-                    zb,
-                    zs,
-                    zt,
-                    zb,
-                    zs,
-                    zt,
-                    scratch,
-                )
+    for b in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            prm = params[b, i]
+            a = thrust[b, i] / prm[P_MASS]
+            wu = (
+                prm[P_ARM] * tau[b, i, 0] / prm[P_J],
+                prm[P_ARM] * tau[b, i, 1] / prm[P_J + 1],
+                prm[P_MOMENT] * tau[b, i, 2] / prm[P_J + 2],
+            )
+            r = x[b, i]
+            y = (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
+            for _ in range(n_steps):
+                axis = thrust_direction(y[6], y[7], y[8])
+                y = substep(y, axis, a, wu, _NO_DIST, _NO_DIST, _NO_DIST, g, h, integrator)
+            for k in range(STATE_DIM):
+                r[k] = y[k]
 
 
 def integrate_open_loop(
@@ -274,7 +219,6 @@ def integrate_open_loop(
         np.ascontiguousarray(torque, dtype=np.float64),
         prm,
         float(gravity),
-        0.0,
         float(step),
         int(n_steps),
         INTEGRATORS[integrator],

@@ -13,9 +13,13 @@ at the physics step. Three ways of applying a command (``MODES``):
   (attitude set to Φ_d, the setting of Theorem 11's proof).
 * ``"thrust_torque"``: the command is ``(T, τ1, τ2, τ3)`` applied directly.
 
-The step is one compiled kernel (numba) over (batch, agent, substep) calling
-the single implementation of each equation in ``dynamics`` and
-``control.laws``; a parallel build of the same kernel serves large batches.
+The step is one compiled kernel (numba) calling the single implementation of
+each equation in ``dynamics`` and ``control.laws``. It works on blocks of
+``BLOCK`` agent rows held field-major: per control period a block is packed
+(command → thrust and Φ_d, the disturbances at every RK4 stage time), advanced
+substep by substep in a loop over its rows, and unpacked. The maths in that
+loop is ``_vmath``'s polynomial sin/cos/exp/log instead of C library calls. A
+threaded build of the same kernel runs the blocks of large batches in parallel.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from . import _vmath as vm
 from . import dynamics
 from ._types import (
     N_PARAMS,
@@ -218,159 +223,429 @@ def limits_array(scenario: Scenario) -> FloatArray:
     return np.array([a.thrust_min, scenario.thrust_max, *a.torque_max, 1.0 if a.enforce else 0.0])
 
 
-def _kernel(
-    x,
-    t,
-    ctrl,
-    cmd,
-    mode,
-    params,
-    g,
-    h,
-    n_sub,
-    integrator,
-    att_torque,
-    pb,
-    ps,
-    pt,
-    ab,
-    as_,
-    at,
-    gains,
-    limits,
-    u_real,
-    lumped_pos,
-    lumped_att,
-    applied,
-    peak,
-    saturated,
-):
-    nb, na = x.shape[0], x.shape[1]
+# The step kernel works on blocks of BLOCK agent rows (the rows of all envs laid
+# end to end; the last block is padded with copies of its first row, computed
+# and dropped). A block's arrays are field-major, BLOCK values per field, so the
+# loop over its rows reads contiguous memory with a constant trip count. LLVM
+# (numba 0.68) vectorises that loop only from BLOCK = 16, and then a single
+# n = 3 env computes 13 padding rows per step, which made the ParallelEnv
+# slower than the old scalar kernel. At 8 the loop stays scalar; what the
+# redesign gains there comes from _vmath's cheaper maths and the work done once
+# per block (docs/performance.md).
+BLOCK = 8
+N_CHANNELS = 6  # δ (3, m/s²) then d (3, rad/s²)
+# Fields of a block's work array, each BLOCK values long.
+_X = 0  # plant state, 12 fields
+_C = 12  # inner-loop state, CTRL_DIM fields
+_THRUST = _C + CTRL_DIM  # thrust held over the period (N)
+_ANG = _THRUST + 1  # Φ_d, 3
+_ACC = _ANG + 3  # Σ of the nominal realised acceleration over the substeps, 3
+_PEAK_T = _ACC + 3
+_PEAK_TAU = _PEAK_T + 1
+_SAT = _PEAK_TAU + 1  # 1.0 once a limit clipped the command
+_TAU = _SAT + 1  # τ of the last substep, 3
+_CMD_TAU = _TAU + 3  # commanded τ (thrust_torque mode), 3
+_A_TRUE = _CMD_TAU + 3  # T/m
+_A_NOM = _A_TRUE + 1  # T/m°
+_LJ = _A_NOM + 1  # true l/J (c/J for yaw), 3
+_JL_NOM = _LJ + 3  # nominal J°/l° (J°/c° for yaw), 3
+_LJ_NOM = _JL_NOM + 3  # nominal l°/J° (c°/J° for yaw), 3
+_T0 = _LJ_NOM + 3  # the env's time at the start of the period
+_BIAS = _T0 + 1  # disturbance channels' bias (constant + gusts), N_CHANNELS
+_JDIV = _BIAS + N_CHANNELS  # divisor turning a channel into m/s² or rad/s² (J or 1)
+_DIST = _JDIV + N_CHANNELS  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
+N_FIELDS = _DIST + 3 * N_CHANNELS
+
+
+@njit(cache=True, inline="always")
+def _pack(
+    w, sp, k_max, s_max, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
+    pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+):  # fmt: skip
+    """Load block rows ``r0 .. r0 + BLOCK`` into the work arrays (past the end: row r0 again)."""
+    for r in range(BLOCK):
+        row = r0 + r if r0 + r < rows else r0
+        b, i = row // na, row % na
+        y, c, prm = x[b, i], ctrl[b, i], params[b, i]
+        for k in range(STATE_DIM):
+            w[(_X + k) * BLOCK + r] = y[k]
+        for k in range(CTRL_DIM):
+            w[(_C + k) * BLOCK + r] = c[k]
+        m_nom = prm[P_MASS_NOM]
+        sat = 0.0
+        thrust = 0.0
+        ang = (0.0, 0.0, psi_d)
+        if mode != MODE_THRUST_TORQUE:
+            thrust, phi_d, theta_d = laws.thrust_and_attitude(
+                cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d, tilt_max
+            )
+            ang = (phi_d, theta_d, psi_d)
+        else:
+            thrust = cmd[b, i, 0]
+            for k in range(3):
+                w[(_CMD_TAU + k) * BLOCK + r] = cmd[b, i, 1 + k]
+        if enforce and (thrust < t_min or thrust > t_max):
+            thrust = min(t_max, max(t_min, thrust))
+            sat = 1.0
+        w[_THRUST * BLOCK + r] = thrust
+        w[_A_TRUE * BLOCK + r] = thrust / prm[P_MASS]
+        w[_A_NOM * BLOCK + r] = thrust / m_nom
+        w[_SAT * BLOCK + r] = sat
+        w[_PEAK_T * BLOCK + r] = 0.0
+        w[_PEAK_TAU * BLOCK + r] = 0.0
+        for k in range(3):
+            w[(_ANG + k) * BLOCK + r] = ang[k]
+            w[(_ACC + k) * BLOCK + r] = 0.0
+            w[(_TAU + k) * BLOCK + r] = 0.0
+            arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
+            arm_n = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
+            w[(_LJ + k) * BLOCK + r] = arm_t / prm[P_J + k]
+            w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
+            w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
+        # This row's disturbance channels, laid out for _stage_disturbances.
+        w[_T0 * BLOCK + r] = t[b]
+        for ch in range(N_CHANNELS):
+            k = ch % 3
+            bias, sins, steps = (pb, ps, pt) if ch < 3 else (ab, as_, at)
+            w[(_BIAS + ch) * BLOCK + r] = bias[b, i, k]
+            w[(_JDIV + ch) * BLOCK + r] = prm[P_J + k] if att_torque and ch >= 3 else 1.0
+            for q in range(sins.shape[2]):
+                for f in range(3):
+                    sp[((ch * k_max + q) * 3 + f) * BLOCK + r] = sins[b, i, q, f, k]
+            for q in range(steps.shape[2]):
+                sp[((N_CHANNELS * k_max + ch * s_max + q) * 2) * BLOCK + r] = steps[b, i, q, 0]
+                sp[((N_CHANNELS * k_max + ch * s_max + q) * 2 + 1) * BLOCK + r] = steps[
+                    b, i, q, 1 + k
+                ]
+
+
+@njit(cache=True, inline="always")
+def _stage_disturbances(w, sp, dt, h, n_sub, k_pos, k_att, s_pos, s_att, k_max, s_max):
+    """Every channel of a block at the stage times t + j·h/2, j = 0 .. 2·n_sub, into ``dt``.
+
+    The same sum as ``disturbances.channel_value`` (bias, then the sinusoids,
+    then the steps, in order), with the attitude channels divided by J when
+    they are torques; a loop over the block's rows, so it vectorises.
+    """
+    for j in range(2 * n_sub + 1):
+        dtj = (j // 2) * h + (0.5 * h if j % 2 else 0.0)
+        for ch in range(N_CHANNELS):
+            out = (j * N_CHANNELS + ch) * BLOCK
+            for r in range(BLOCK):
+                dt[out + r] = w[(_BIAS + ch) * BLOCK + r]
+            for q in range(k_pos if ch < 3 else k_att):
+                base = (ch * k_max + q) * 3 * BLOCK
+                for r in range(BLOCK):
+                    tj = w[_T0 * BLOCK + r] + dtj
+                    dt[out + r] += sp[base + r] * vm.sin(
+                        sp[base + BLOCK + r] * tj + sp[base + 2 * BLOCK + r]
+                    )
+            for q in range(s_pos if ch < 3 else s_att):
+                base = (N_CHANNELS * k_max + ch * s_max + q) * 2 * BLOCK
+                for r in range(BLOCK):
+                    tj = w[_T0 * BLOCK + r] + dtj
+                    if tj >= sp[base + r]:
+                        dt[out + r] += sp[base + BLOCK + r]
+            if ch >= 3:
+                for r in range(BLOCK):
+                    dt[out + r] = dt[out + r] / w[(_JDIV + ch) * BLOCK + r]
+
+
+@njit(cache=True, inline="always")
+def _axis_torque(
+    mode, ang_d, ang, rate, z, what, dhat, first, cmd_tau, jl_nom, lj_nom, h, a_p, a_d, beta1,
+    beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, lim,
+):  # fmt: skip
+    """One axis of the inner loop for one substep, on scalars.
+
+    Acceleration mode: differentiator, (32), the limit, then observer (30) fed
+    the applied τ; thrust_torque mode: the commanded τ, limited; ideal mode: 0.
+    ``z`` is the differentiator state, ``(what, dhat)`` the observer's. Returns
+    ``(τ, clipped, z, what, dhat)``. (Arrays stay out of this function: numba
+    would reference-count them on every call, and those calls keep LLVM from
+    vectorising the loop around it.)
+    """
+    tau = 0.0
+    if mode == MODE_ACCEL:
+        z0 = ang_d if first else z[0]
+        z = laws.differentiate(z0, z[1], z[2], ang_d, deriv, lip, omega, h)
+        alpha = laws.attitude_law(
+            ang_d, z[1], z[2], ang, rate, dhat if use_obs else 0.0, a_p, a_d, beta1, beta2
+        )
+        tau = jl_nom * alpha  # (32)
+    elif mode == MODE_THRUST_TORQUE:
+        tau = cmd_tau
+    clipped = enforce and (tau > lim or tau < -lim)
+    if clipped:
+        tau = min(lim, max(-lim, tau))
+    if mode == MODE_ACCEL:  # (30) with the torque actually applied
+        what, dhat = laws.observer_step(
+            rate if first else what, dhat, rate, lj_nom * tau, rho1, rho2, h
+        )
+    return tau, clipped, z, what, dhat
+
+
+@njit(cache=True, inline="always")
+def _advance_block(
+    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega,
+    use_obs, enforce, tau_max,
+):  # fmt: skip
+    """One substep of every row of a block: inner loop, limits, observer, plant.
+
+    The stage-time disturbances are in ``w``'s ``_DIST`` fields. Straight-line
+    code over one row (its branches can become selects), with a constant trip
+    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``).
+    """
+    for r in range(BLOCK):
+        y = (
+            w[(_X + 0) * BLOCK + r],
+            w[(_X + 1) * BLOCK + r],
+            w[(_X + 2) * BLOCK + r],
+            w[(_X + 3) * BLOCK + r],
+            w[(_X + 4) * BLOCK + r],
+            w[(_X + 5) * BLOCK + r],
+            w[(_X + 6) * BLOCK + r],
+            w[(_X + 7) * BLOCK + r],
+            w[(_X + 8) * BLOCK + r],
+            w[(_X + 9) * BLOCK + r],
+            w[(_X + 10) * BLOCK + r],
+            w[(_X + 11) * BLOCK + r],
+        )
+        if mode == MODE_ACCEL_IDEAL:  # attitude set to Φ_d, at rest
+            y = (
+                y[0], y[1], y[2], y[3], y[4], y[5],
+                w[(_ANG + 0) * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r],
+                0.0, 0.0, 0.0,
+            )  # fmt: skip
+        first = w[(_C + 15) * BLOCK + r] == 0.0  # first sample: start differentiators at Φ_d
+        tau0, clip0, z0, what0, dhat0 = _axis_torque(
+            mode,
+            w[(_ANG + 0) * BLOCK + r],
+            y[6],
+            y[9],
+            (
+                w[(_C + 6) * BLOCK + r],
+                w[(_C + 7) * BLOCK + r],
+                w[(_C + 8) * BLOCK + r],
+            ),
+            w[(_C + 0) * BLOCK + r],
+            w[(_C + 3) * BLOCK + r],
+            first,
+            w[(_CMD_TAU + 0) * BLOCK + r],
+            w[(_JL_NOM + 0) * BLOCK + r],
+            w[(_LJ_NOM + 0) * BLOCK + r],
+            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[0],
+        )  # fmt: skip
+        tau1, clip1, z1, what1, dhat1 = _axis_torque(
+            mode,
+            w[(_ANG + 1) * BLOCK + r],
+            y[7],
+            y[10],
+            (
+                w[(_C + 9) * BLOCK + r],
+                w[(_C + 10) * BLOCK + r],
+                w[(_C + 11) * BLOCK + r],
+            ),
+            w[(_C + 1) * BLOCK + r],
+            w[(_C + 4) * BLOCK + r],
+            first,
+            w[(_CMD_TAU + 1) * BLOCK + r],
+            w[(_JL_NOM + 1) * BLOCK + r],
+            w[(_LJ_NOM + 1) * BLOCK + r],
+            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[1],
+        )  # fmt: skip
+        tau2, clip2, z2, what2, dhat2 = _axis_torque(
+            mode,
+            w[(_ANG + 2) * BLOCK + r],
+            y[8],
+            y[11],
+            (
+                w[(_C + 12) * BLOCK + r],
+                w[(_C + 13) * BLOCK + r],
+                w[(_C + 14) * BLOCK + r],
+            ),
+            w[(_C + 2) * BLOCK + r],
+            w[(_C + 5) * BLOCK + r],
+            first,
+            w[(_CMD_TAU + 2) * BLOCK + r],
+            w[(_JL_NOM + 2) * BLOCK + r],
+            w[(_LJ_NOM + 2) * BLOCK + r],
+            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[2],
+        )  # fmt: skip
+        w[(_C + 6) * BLOCK + r] = z0[0]
+        w[(_C + 7) * BLOCK + r] = z0[1]
+        w[(_C + 8) * BLOCK + r] = z0[2]
+        w[(_C + 0) * BLOCK + r] = what0
+        w[(_C + 3) * BLOCK + r] = dhat0
+        w[(_TAU + 0) * BLOCK + r] = tau0
+        w[(_C + 9) * BLOCK + r] = z1[0]
+        w[(_C + 10) * BLOCK + r] = z1[1]
+        w[(_C + 11) * BLOCK + r] = z1[2]
+        w[(_C + 1) * BLOCK + r] = what1
+        w[(_C + 4) * BLOCK + r] = dhat1
+        w[(_TAU + 1) * BLOCK + r] = tau1
+        w[(_C + 12) * BLOCK + r] = z2[0]
+        w[(_C + 13) * BLOCK + r] = z2[1]
+        w[(_C + 14) * BLOCK + r] = z2[2]
+        w[(_C + 2) * BLOCK + r] = what2
+        w[(_C + 5) * BLOCK + r] = dhat2
+        w[(_TAU + 2) * BLOCK + r] = tau2
+        if clip0 or clip1 or clip2:
+            w[_SAT * BLOCK + r] = 1.0
+        w[_PEAK_TAU * BLOCK + r] = max(
+            w[_PEAK_TAU * BLOCK + r], max(abs(tau0), max(abs(tau1), abs(tau2)))
+        )
+        wu = (
+            w[(_LJ + 0) * BLOCK + r] * tau0,
+            w[(_LJ + 1) * BLOCK + r] * tau1,
+            w[(_LJ + 2) * BLOCK + r] * tau2,
+        )
+        if mode == MODE_ACCEL:
+            w[(_C + 15) * BLOCK + r] = 1.0
+        axis = dynamics.thrust_direction(y[6], y[7], y[8])
+        a_nom = w[_A_NOM * BLOCK + r]
+        w[(_ACC + 0) * BLOCK + r] += a_nom * axis[0]
+        w[(_ACC + 1) * BLOCK + r] += a_nom * axis[1]
+        w[(_ACC + 2) * BLOCK + r] += a_nom * axis[2] - g
+        w[_PEAK_T * BLOCK + r] = max(w[_PEAK_T * BLOCK + r], w[_THRUST * BLOCK + r])
+        d = (_DIST * BLOCK + r, (_DIST + N_CHANNELS) * BLOCK + r, (_DIST + 12) * BLOCK + r)
+        dist = (
+            w[d[0]],
+            w[d[0] + BLOCK],
+            w[d[0] + 2 * BLOCK],
+            w[d[0] + 3 * BLOCK],
+            w[d[0] + 4 * BLOCK],
+            w[d[0] + 5 * BLOCK],
+        )
+        dist_mid = (
+            w[d[1]],
+            w[d[1] + BLOCK],
+            w[d[1] + 2 * BLOCK],
+            w[d[1] + 3 * BLOCK],
+            w[d[1] + 4 * BLOCK],
+            w[d[1] + 5 * BLOCK],
+        )
+        dist_end = (
+            w[d[2]],
+            w[d[2] + BLOCK],
+            w[d[2] + 2 * BLOCK],
+            w[d[2] + 3 * BLOCK],
+            w[d[2] + 4 * BLOCK],
+            w[d[2] + 5 * BLOCK],
+        )
+        y = dynamics.substep(
+            y,
+            axis,
+            w[_A_TRUE * BLOCK + r],
+            wu,
+            dist,
+            dist_mid,
+            dist_end,
+            g,
+            h,
+            integrator,
+        )
+        for k in range(STATE_DIM):
+            w[(_X + k) * BLOCK + r] = y[k]
+        if mode == MODE_ACCEL_IDEAL:
+            for k in range(3):
+                w[(_X + 6 + k) * BLOCK + r] = w[(_ANG + k) * BLOCK + r]
+                w[(_X + 9 + k) * BLOCK + r] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _unpack(
+    w, r0, rows, na, x, t, ctrl, params, h, n_sub, att_torque, pb, ps, pt, ab, as_, at,
+    u_real, lumped_pos, lumped_att, applied, peak, saturated,
+):  # fmt: skip
+    """Store block rows back and derive the period's outputs."""
+    for r in range(min(BLOCK, rows - r0)):
+        row = r0 + r
+        b, i = row // na, row % na
+        y, c, prm = x[b, i], ctrl[b, i], params[b, i]
+        for k in range(STATE_DIM):
+            y[k] = w[(_X + k) * BLOCK + r]
+        for k in range(CTRL_DIM):
+            c[k] = w[(_C + k) * BLOCK + r]
+        thrust = w[_THRUST * BLOCK + r]
+        t_end = t[b] + n_sub * h
+        e = dynamics.thrust_direction(y[6], y[7], y[8])
+        mass_gap = thrust * (1.0 / prm[P_MASS] - 1.0 / prm[P_MASS_NOM])
+        for k in range(3):
+            tau = w[(_TAU + k) * BLOCK + r]
+            u_real[b, i, k] = w[(_ACC + k) * BLOCK + r] / n_sub
+            lumped_pos[b, i, k] = channel_value(pb, ps, pt, b, i, k, t_end) + mass_gap * e[k]
+            arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
+            arm_n = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
+            d = channel_value(ab, as_, at, b, i, k, t_end - h)
+            if att_torque:
+                d = d / prm[P_J + k]
+            # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration)
+            lumped_att[b, i, k] = (arm_t / prm[P_J + k] - arm_n / prm[P_J_NOM + k]) * tau + d
+            applied[b, i, 1 + k] = tau
+        applied[b, i, 0] = thrust
+        peak[b, i, 0] = w[_PEAK_T * BLOCK + r]
+        peak[b, i, 1] = w[_PEAK_TAU * BLOCK + r]
+        saturated[b, i] = w[_SAT * BLOCK + r] > 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _step_block(
+    r0, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_,
+    at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
+):  # fmt: skip
+    """One control period of block rows ``r0 .. r0 + BLOCK`` (every env's time unchanged).
+
+    A function of its own, not inlined into the kernels: the block code is large,
+    and compiling it once keeps numba's parallel analysis away from it.
+    """
+    na = x.shape[1]
+    rows = x.shape[0] * na
     a_p, a_d, beta1, beta2 = gains[0], gains[1], gains[2], gains[3]
     rho1, rho2, deriv = gains[4], gains[5], int(gains[6])
     lip, omega, psi_d, use_obs = gains[7], gains[8], gains[9], gains[10] > 0.5
     tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
-    for b in prange(nb):
-        scratch = np.zeros((6, STATE_DIM))
-        tau = np.zeros(3)
-        ang_d = np.zeros(3)
-        for i in range(na):
-            y = x[b, i]
-            prm = params[b, i]
-            c = ctrl[b, i]
-            m_nom = prm[P_MASS_NOM]
-            sat = False
-            acc_u = np.zeros(3)
-            peak_t = 0.0
-            peak_tau = 0.0
-            thrust = 0.0
-            if mode != MODE_THRUST_TORQUE:
-                thrust, ang_d[0], ang_d[1] = laws.thrust_and_attitude(
-                    cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d, tilt_max
-                )
-                ang_d[2] = psi_d
-            else:
-                thrust = cmd[b, i, 0]
-            if enforce and (thrust < t_min or thrust > t_max):
-                thrust = min(t_max, max(t_min, thrust))
-                sat = True
-            for s in range(n_sub):
-                ts = t[b] + s * h
-                if mode == MODE_ACCEL_IDEAL:
-                    for k in range(3):
-                        y[6 + k] = ang_d[k]
-                        y[9 + k] = 0.0
-                        tau[k] = 0.0
-                elif mode == MODE_ACCEL:
-                    if c[15] == 0.0:  # first sample: start differentiators at Φ_d
-                        for k in range(3):
-                            c[6 + 3 * k] = ang_d[k]
-                            c[0 + k] = y[9 + k]
-                        c[15] = 1.0
-                    for k in range(3):
-                        z0, z1, z2 = laws.differentiate(
-                            c[6 + 3 * k], c[7 + 3 * k], c[8 + 3 * k], ang_d[k], deriv, lip, omega, h
-                        )
-                        c[6 + 3 * k], c[7 + 3 * k], c[8 + 3 * k] = z0, z1, z2
-                        dhat = c[3 + k] if use_obs else 0.0
-                        alpha = laws.attitude_law(
-                            ang_d[k], z1, z2, y[6 + k], y[9 + k], dhat, a_p, a_d, beta1, beta2
-                        )
-                        arm = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
-                        tau[k] = prm[P_J_NOM + k] / arm * alpha  # (32)
-                else:
-                    for k in range(3):
-                        tau[k] = cmd[b, i, 1 + k]
-                if enforce:
-                    for k in range(3):
-                        lim = limits[2 + k]
-                        if tau[k] > lim or tau[k] < -lim:
-                            tau[k] = min(lim, max(-lim, tau[k]))
-                            sat = True
-                if mode == MODE_ACCEL:  # (30) with the torque actually applied
-                    for k in range(3):
-                        arm = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
-                        c[k], c[3 + k] = laws.observer_step(
-                            c[k],
-                            c[3 + k],
-                            y[9 + k],
-                            arm / prm[P_J_NOM + k] * tau[k],
-                            rho1,
-                            rho2,
-                            h,
-                        )
-                ex, ey, ez = dynamics.thrust_direction(y[6], y[7], y[8])
-                a_nom = thrust / m_nom
-                acc_u[0] += a_nom * ex
-                acc_u[1] += a_nom * ey
-                acc_u[2] += a_nom * ez - g
-                peak_t = max(peak_t, thrust)
-                for k in range(3):
-                    peak_tau = max(peak_tau, abs(tau[k]))
-                dynamics.substep(
-                    y,
-                    thrust,
-                    tau,
-                    prm,
-                    g,
-                    ts,
-                    h,
-                    integrator,
-                    b,
-                    i,
-                    att_torque,
-                    pb,
-                    ps,
-                    pt,
-                    ab,
-                    as_,
-                    at,
-                    scratch,
-                )
-                if mode == MODE_ACCEL_IDEAL:
-                    for k in range(3):
-                        y[6 + k] = ang_d[k]
-                        y[9 + k] = 0.0
-            t_end = t[b] + n_sub * h
-            ex, ey, ez = dynamics.thrust_direction(y[6], y[7], y[8])
-            mass_gap = thrust * (1.0 / prm[P_MASS] - 1.0 / m_nom)
-            e = (ex, ey, ez)
-            for k in range(3):
-                u_real[b, i, k] = acc_u[k] / n_sub
-                lumped_pos[b, i, k] = channel_value(pb, ps, pt, b, i, k, t_end) + mass_gap * e[k]
-                arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
-                arm_n = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
-                d = channel_value(ab, as_, at, b, i, k, t_end - h)
-                if att_torque:
-                    d = d / prm[P_J + k]
-                # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration)
-                lumped_att[b, i, k] = (arm_t / prm[P_J + k] - arm_n / prm[P_J_NOM + k]) * tau[k] + d
-                applied[b, i, 1 + k] = tau[k]
-            applied[b, i, 0] = thrust
-            peak[b, i, 0] = peak_t
-            peak[b, i, 1] = peak_tau
-            saturated[b, i] = sat
+    tau_max = (limits[2], limits[3], limits[4])
+    k_pos, k_att = ps.shape[2], as_.shape[2]
+    s_pos, s_att = pt.shape[2], at.shape[2]
+    k_max, s_max = max(k_pos, k_att), max(s_pos, s_att)
+    w = np.empty(N_FIELDS * BLOCK)
+    sp = np.zeros(N_CHANNELS * (3 * k_max + 2 * s_max) * BLOCK)
+    dt = np.empty((2 * n_sub + 1) * N_CHANNELS * BLOCK)
+    _pack(
+        w, sp, k_max, s_max, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub,
+        att_torque, pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+    )  # fmt: skip
+    _stage_disturbances(w, sp, dt, h, n_sub, k_pos, k_att, s_pos, s_att, k_max, s_max)
+    for s in range(n_sub):
+        # This substep's three stage times into w, so the block loop touches one
+        # array at constant offsets (no runtime alias checks in the way of SIMD).
+        w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
+            2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
+        ]
+        _advance_block(
+            w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv,
+            lip, omega, use_obs, enforce, tau_max,
+        )  # fmt: skip
+    _unpack(
+        w, r0, rows, na, x, t, ctrl, params, h, n_sub, att_torque, pb, ps, pt, ab, as_, at,
+        u_real, lumped_pos, lumped_att, applied, peak, saturated,
+    )  # fmt: skip
+
+
+def _kernel(
+    x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at,
+    gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
+):  # fmt: skip
+    nb, na = x.shape[0], x.shape[1]
+    for blk in prange((nb * na + BLOCK - 1) // BLOCK):
+        _step_block(
+            blk * BLOCK, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque,
+            pb, ps, pt, ab, as_, at, gains, limits, u_real, lumped_pos, lumped_att, applied,
+            peak, saturated,
+        )  # fmt: skip
+    for b in range(nb):
         t[b] += n_sub * h
 
 
@@ -387,8 +662,13 @@ def _renamed(fn: types.FunctionType, name: str) -> types.FunctionType:
     return copy
 
 
-_kernel_serial = njit(cache=True)(_kernel)
-_kernel_parallel = njit(cache=True, parallel=True)(_renamed(_kernel, "_kernel_parallel"))
+# error_model="numpy": a float division by zero gives inf/NaN (the crash check
+# reports it) instead of raising, which also keeps the block loop free of
+# exception branches so it can vectorise.
+_kernel_serial = njit(cache=True, error_model="numpy")(_kernel)
+_kernel_parallel = njit(cache=True, parallel=True, error_model="numpy")(
+    _renamed(_kernel, "_kernel_parallel")
+)
 
 
 def step(

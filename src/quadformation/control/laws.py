@@ -22,13 +22,25 @@ DERIVATIVE_SOURCES = {"none": DERIV_NONE, "levant": DERIV_LEVANT, "linear": DERI
 
 
 @njit(cache=True, inline="always")
-def sig(x: float, alpha: float) -> float:
-    """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0)."""
+def _with_sign_of(x: float, magnitude: float) -> float:
+    """``sign(x)·magnitude`` (0 at x = 0)."""
     if x > 0.0:
-        return x**alpha
+        return magnitude
     if x < 0.0:
-        return -((-x) ** alpha)
+        return -magnitude
     return 0.0
+
+
+@njit(cache=True, inline="always")
+def sig(x: float, alpha: float) -> float:
+    """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0), for α > 0."""
+    return _with_sign_of(x, abs(x) ** alpha)
+
+
+@njit(cache=True, inline="always")
+def sig_half(x: float) -> float:
+    """sig^{1/2}(x) through the square root (exact rounding, and cheaper than a power)."""
+    return _with_sign_of(x, math.sqrt(abs(x)))
 
 
 @njit(cache=True, inline="always")
@@ -56,7 +68,7 @@ def observer_step(
     Returns the updated ``(x̂, d̂)``.
     """
     e = x - xhat
-    return xhat + h * (bu + dhat + k1 * sig(e, 0.5)), dhat + h * k2 * sign(e)
+    return xhat + h * (bu + dhat + k1 * sig_half(e)), dhat + h * k2 * sign(e)
 
 
 # With a tilt limit, the vertical part u_r + g of the thrust vector is kept at
@@ -135,7 +147,7 @@ def levant_step(
     in continuous time). Returns the new ``(z0, z1, z2)``.
     """
     v0 = -3.0 * lipschitz ** (1.0 / 3.0) * sig(z0 - f, 2.0 / 3.0) + z1
-    v1 = -1.5 * math.sqrt(lipschitz) * sig(z1 - v0, 0.5) + z2
+    v1 = -1.5 * math.sqrt(lipschitz) * sig_half(z1 - v0) + z2
     v2 = -1.1 * lipschitz * sign(z2 - v1)
     return z0 + h * v0, z1 + h * v1, z2 + h * v2
 
