@@ -120,7 +120,7 @@ def substep(
     and ``wu`` as in :func:`derivative`. ``d0``, ``d_mid``, ``d_end`` are the
     disturbances at t, t + h/2 and t + h, the RK4 stage times (semi-implicit
     Euler uses ``d0`` only). Pure arithmetic on scalars, so a loop over agents
-    calling it vectorises.
+    calling it can be vectorised.
     """
     k1 = derivative(y, axis, a, wu, d0, g)
     if integrator == SEMI_IMPLICIT_EULER:

@@ -18,7 +18,7 @@ each equation in ``dynamics`` and ``control.laws``. It works on blocks of
 ``BLOCK`` agent rows held field-major: per control period a block is packed
 (command → thrust and Φ_d, the disturbances at every RK4 stage time), advanced
 substep by substep in a loop over its rows, and unpacked. The maths in that
-loop is ``_vmath``'s polynomial sin/cos/exp/log instead of C library calls. A
+loop uses ``_vmath``'s polynomial sin/cos instead of C library calls. A
 threaded build of the same kernel runs the blocks of large batches in parallel.
 """
 
@@ -325,7 +325,7 @@ def _stage_disturbances(w, sp, dt, h, n_sub, k_pos, k_att, s_pos, s_att, k_max, 
 
     The same sum as ``disturbances.channel_value`` (bias, then the sinusoids,
     then the steps, in order), with the attitude channels divided by J when
-    they are torques; a loop over the block's rows, so it vectorises.
+    they are torques; loops over the block's rows, which LLVM may vectorise.
     """
     for j in range(2 * n_sub + 1):
         dtj = (j // 2) * h + (0.5 * h if j % 2 else 0.0)
