@@ -32,7 +32,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from . import _vmath as vm
 from . import dynamics
 from ._types import (
     N_PARAMS,
@@ -250,19 +249,17 @@ _A_NOM = _A_TRUE + 1  # T/m°
 _LJ = _A_NOM + 1  # true l/J (c/J for yaw), 3
 _JL_NOM = _LJ + 3  # nominal J°/l° (J°/c° for yaw), 3
 _LJ_NOM = _JL_NOM + 3  # nominal l°/J° (c°/J° for yaw), 3
-_T0 = _LJ_NOM + 3  # the env's time at the start of the period
-_BIAS = _T0 + 1  # disturbance channels' bias (constant + gusts), N_CHANNELS
-_JDIV = _BIAS + N_CHANNELS  # divisor turning a channel into m/s² or rad/s² (J or 1)
-_DIST = _JDIV + N_CHANNELS  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
+_DIST = _LJ_NOM + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
 N_FIELDS = _DIST + 3 * N_CHANNELS
 
 
 @njit(cache=True, inline="always")
 def _pack(
-    w, sp, k_max, s_max, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
+    w, dt, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
     pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
 ):  # fmt: skip
-    """Load block rows ``r0 .. r0 + BLOCK`` into the work arrays (past the end: row r0 again)."""
+    """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` and their disturbances at every
+    RK4 stage time of the period into ``dt`` (past the end: row r0 again)."""
     for r in range(BLOCK):
         row = r0 + r if r0 + r < rows else r0
         b, i = row // na, row % na
@@ -302,53 +299,15 @@ def _pack(
             w[(_LJ + k) * BLOCK + r] = arm_t / prm[P_J + k]
             w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
             w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
-        # This row's disturbance channels, laid out for _stage_disturbances.
-        w[_T0 * BLOCK + r] = t[b]
-        for ch in range(N_CHANNELS):
-            k = ch % 3
-            bias, sins, steps = (pb, ps, pt) if ch < 3 else (ab, as_, at)
-            w[(_BIAS + ch) * BLOCK + r] = bias[b, i, k]
-            w[(_JDIV + ch) * BLOCK + r] = prm[P_J + k] if att_torque and ch >= 3 else 1.0
-            for q in range(sins.shape[2]):
-                for f in range(3):
-                    sp[((ch * k_max + q) * 3 + f) * BLOCK + r] = sins[b, i, q, f, k]
-            for q in range(steps.shape[2]):
-                sp[((N_CHANNELS * k_max + ch * s_max + q) * 2) * BLOCK + r] = steps[b, i, q, 0]
-                sp[((N_CHANNELS * k_max + ch * s_max + q) * 2 + 1) * BLOCK + r] = steps[
-                    b, i, q, 1 + k
-                ]
-
-
-@njit(cache=True, inline="always")
-def _stage_disturbances(w, sp, dt, h, n_sub, k_pos, k_att, s_pos, s_att, k_max, s_max):
-    """Every channel of a block at the stage times t + j·h/2, j = 0 .. 2·n_sub, into ``dt``.
-
-    The same sum as ``disturbances.channel_value`` (bias, then the sinusoids,
-    then the steps, in order), with the attitude channels divided by J when
-    they are torques; loops over the block's rows, which LLVM may vectorise.
-    """
-    for j in range(2 * n_sub + 1):
-        dtj = (j // 2) * h + (0.5 * h if j % 2 else 0.0)
-        for ch in range(N_CHANNELS):
-            out = (j * N_CHANNELS + ch) * BLOCK
-            for r in range(BLOCK):
-                dt[out + r] = w[(_BIAS + ch) * BLOCK + r]
-            for q in range(k_pos if ch < 3 else k_att):
-                base = (ch * k_max + q) * 3 * BLOCK
-                for r in range(BLOCK):
-                    tj = w[_T0 * BLOCK + r] + dtj
-                    dt[out + r] += sp[base + r] * vm.sin(
-                        sp[base + BLOCK + r] * tj + sp[base + 2 * BLOCK + r]
-                    )
-            for q in range(s_pos if ch < 3 else s_att):
-                base = (N_CHANNELS * k_max + ch * s_max + q) * 2 * BLOCK
-                for r in range(BLOCK):
-                    tj = w[_T0 * BLOCK + r] + dtj
-                    if tj >= sp[base + r]:
-                        dt[out + r] += sp[base + BLOCK + r]
-            if ch >= 3:
-                for r in range(BLOCK):
-                    dt[out + r] = dt[out + r] / w[(_JDIV + ch) * BLOCK + r]
+        # Disturbances at the stage times t + j·h/2, j = 0 .. 2·n_sub, for every substep.
+        for j in range(2 * n_sub + 1):
+            tj = t[b] + ((j // 2) * h + (0.5 * h if j % 2 else 0.0))
+            for k in range(3):
+                dt[(j * N_CHANNELS + k) * BLOCK + r] = channel_value(pb, ps, pt, b, i, k, tj)
+                d = channel_value(ab, as_, at, b, i, k, tj)
+                if att_torque:
+                    d = d / prm[P_J + k]
+                dt[(j * N_CHANNELS + 3 + k) * BLOCK + r] = d
 
 
 @njit(cache=True, inline="always")
@@ -607,17 +566,12 @@ def _step_block(
     tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
     tau_max = (limits[2], limits[3], limits[4])
-    k_pos, k_att = ps.shape[2], as_.shape[2]
-    s_pos, s_att = pt.shape[2], at.shape[2]
-    k_max, s_max = max(k_pos, k_att), max(s_pos, s_att)
     w = np.empty(N_FIELDS * BLOCK)
-    sp = np.zeros(N_CHANNELS * (3 * k_max + 2 * s_max) * BLOCK)
     dt = np.empty((2 * n_sub + 1) * N_CHANNELS * BLOCK)
     _pack(
-        w, sp, k_max, s_max, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub,
-        att_torque, pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+        w, dt, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque, pb, ps, pt,
+        ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
     )  # fmt: skip
-    _stage_disturbances(w, sp, dt, h, n_sub, k_pos, k_att, s_pos, s_att, k_max, s_max)
     for s in range(n_sub):
         # This substep's three stage times into w, so the block loop touches one
         # array at constant offsets (no runtime alias checks in the way of SIMD).
