@@ -1,9 +1,9 @@
 """sin and cos in plain arithmetic, for the physics kernel's loops.
 
 numba lowers ``math.sin`` to a call into the C math library. The step kernel
-makes about 15 sin/cos evaluations per agent and physics substep (the thrust
-axis at every RK4 stage, the disturbance sinusoids), and as library calls they
-dominated its cost. :func:`sincos` shares one Cody-Waite range reduction between
+evaluates the thrust axis at every RK4 stage (12 sin/cos per agent and
+physics substep) and the disturbance sinusoids' phases, and as library calls
+they dominated its cost. :func:`sincos` shares one Cody-Waite range reduction between
 sin and cos and evaluates both by Taylor polynomials: cheaper than the two
 library calls, and a loop calling it can be vectorised by LLVM (whether it is,
 for a given loop, is LLVM's choice; see ``world.BLOCK``).

@@ -269,6 +269,50 @@ def channel_value(
     return v
 
 
+@njit(cache=True, inline="always")
+def channel_series(
+    bias: FloatArray,
+    sinusoids: FloatArray,
+    steps: FloatArray,
+    b: int,
+    i: int,
+    k: int,
+    t0: float,
+    dt: float,
+    n: int,
+    divisor: float,
+    out: FloatArray,
+    start: int,
+    stride: int,
+) -> None:
+    """:func:`channel_value` at ``t0 + j·dt``, j = 0 .. n − 1, divided by
+    ``divisor``, into ``out[start + j·stride]``: the physics kernel's stage times of
+    one period (the divisor is the inertia for a disturbance given as a torque).
+
+    Each sinusoid costs one ``sincos`` of its phase at ``t0`` and one of ``ω·dt``;
+    later points rotate the pair by the angle-addition formulas (4 products per
+    point instead of a sine). Point 0 equals :func:`channel_value` exactly; the
+    rotation adds a few ulps of the amplitude per point (``tests/test_disturbances.py``).
+    """
+    for j in range(n):
+        out[start + j * stride] = bias[b, i, k]
+    for s in range(sinusoids.shape[2]):
+        amp = sinusoids[b, i, s, 0, k]
+        omega = sinusoids[b, i, s, 1, k]
+        sn, cs = vm.sincos(omega * t0 + sinusoids[b, i, s, 2, k])
+        sd, cd = vm.sincos(omega * dt)
+        for j in range(n):
+            out[start + j * stride] += amp * sn
+            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+    for s in range(steps.shape[2]):
+        for j in range(n):
+            if t0 + j * dt >= steps[b, i, s, 0]:
+                out[start + j * stride] += steps[b, i, s, 1 + k]
+    if divisor != 1.0:
+        for j in range(n):
+            out[start + j * stride] /= divisor
+
+
 @njit(cache=True)
 def _channel_batch(
     bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, t: FloatArray, out: FloatArray

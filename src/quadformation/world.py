@@ -47,7 +47,7 @@ from ._types import (
     FloatArray,
 )
 from .control import laws
-from .disturbances import ChannelArrays, channel_value
+from .disturbances import ChannelArrays, channel_series, channel_value
 from .scenario import Scenario
 
 MODE_ACCEL = 0
@@ -225,12 +225,12 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # The step kernel works on blocks of BLOCK agent rows (the rows of all envs laid
 # end to end; the last block is padded with copies of its first row, computed
 # and dropped). A block's arrays are field-major, BLOCK values per field, so the
-# loop over its rows reads contiguous memory with a constant trip count. LLVM
-# (numba 0.68) vectorises that loop only from BLOCK = 16, and then a single
-# n = 3 env computes 13 padding rows per step, which made the ParallelEnv
-# slower than the old scalar kernel. At 8 the loop stays scalar; what the
-# redesign gains there comes from _vmath's cheaper maths and the work done once
-# per block (docs/performance.md).
+# loop over its rows reads contiguous memory with a constant trip count, and
+# LLVM (numba 0.68, this machine) vectorises it to 4 float64 lanes: the row loop
+# of an uncached build's ``_step_block.inspect_llvm(...)`` holds packed
+# ``<4 x double>`` sqrt and floor. The C library's pow (the attitude law's
+# sig^β, twice per axis) has no vector form, so it runs lane by lane inside the
+# vector loop. With 8 rows a single n = 3 env costs two vector iterations.
 BLOCK = 8
 N_CHANNELS = 6  # δ (3, m/s²) then d (3, rad/s²)
 # Fields of a block's work array, each BLOCK values long.
@@ -300,14 +300,13 @@ def _pack(
             w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
             w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
         # Disturbances at the stage times t + j·h/2, j = 0 .. 2·n_sub, for every substep.
-        for j in range(2 * n_sub + 1):
-            tj = t[b] + ((j // 2) * h + (0.5 * h if j % 2 else 0.0))
-            for k in range(3):
-                dt[(j * N_CHANNELS + k) * BLOCK + r] = channel_value(pb, ps, pt, b, i, k, tj)
-                d = channel_value(ab, as_, at, b, i, k, tj)
-                if att_torque:
-                    d = d / prm[P_J + k]
-                dt[(j * N_CHANNELS + 3 + k) * BLOCK + r] = d
+        n_t, stride = 2 * n_sub + 1, N_CHANNELS * BLOCK
+        for k in range(3):
+            channel_series(pb, ps, pt, b, i, k, t[b], 0.5 * h, n_t, 1.0, dt, k * BLOCK + r, stride)
+            inertia = prm[P_J + k] if att_torque else 1.0
+            channel_series(
+                ab, as_, at, b, i, k, t[b], 0.5 * h, n_t, inertia, dt, (3 + k) * BLOCK + r, stride
+            )
 
 
 @njit(cache=True, inline="always")
