@@ -547,7 +547,10 @@ def _unpack(
         saturated[b, i] = w[_SAT * BLOCK + r] > 0.0
 
 
-@njit(cache=True, error_model="numpy")
+# fastmath={"contract"} only: LLVM may fuse a·b + c into one FMA (one rounding
+# instead of two), which shortens the row loop; no reassociation, and inf/NaN
+# keep their meaning (the crash check relies on NaN reaching the state).
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
 def _step_block(
     r0, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_,
     at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
@@ -577,10 +580,21 @@ def _step_block(
         w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
             2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
         ]
-        _advance_block(
-            w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv,
-            lip, omega, use_obs, enforce, tau_max,
-        )  # fmt: skip
+        # Two copies of the row loop, each with the derivative source fixed at
+        # compile time: LLVM vectorises a loop by computing both sides of its
+        # branches, so one generic copy paid for Levant's pow on every row even
+        # with Levant off (the paper's default is "none").
+        if deriv == laws.DERIV_LEVANT:
+            _advance_block(
+                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, laws.DERIV_LEVANT,
+                lip, omega, use_obs, enforce, tau_max,
+            )  # fmt: skip
+        else:
+            no_pow = laws.DERIV_LINEAR if deriv == laws.DERIV_LINEAR else laws.DERIV_NONE
+            _advance_block(
+                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, no_pow,
+                lip, omega, use_obs, enforce, tau_max,
+            )  # fmt: skip
     _unpack(
         w, r0, rows, na, x, t, ctrl, params, h, n_sub, att_torque, pb, ps, pt, ab, as_, at,
         u_real, lumped_pos, lumped_att, applied, peak, saturated,
