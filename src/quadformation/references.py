@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "REFERENCES",
@@ -80,6 +81,63 @@ def _const(vec: Vec3, shape: tuple[int, ...]) -> np.ndarray:
     return np.broadcast_to(np.asarray(vec, dtype=np.float64), (*shape, 3)).copy()
 
 
+# The periodic references are evaluated by small compiled loops: they run once
+# per env step, and as a dozen numpy expressions on a handful of times the
+# per-call overhead (about 10 µs) was a tenth of a ParallelEnv step.
+def _compiled(kernel: Any, t: np.ndarray, *args: float) -> Triple:
+    flat = np.ascontiguousarray(t).reshape(-1)
+    out = np.empty((3, flat.size, 3))
+    kernel(flat, *args, out)
+    out = out.reshape((3, *t.shape, 3))
+    return out[0], out[1], out[2]
+
+
+@njit(cache=True)
+def _helix(t, r, w, vz, cx, cy, cz, out):  # pragma: no cover - compiled
+    for n in range(t.shape[0]):
+        s, c = math.sin(w * t[n]), math.cos(w * t[n])
+        out[0, n, 0] = r * s + cx
+        out[0, n, 1] = r * c + cy
+        out[0, n, 2] = vz * t[n] + cz
+        out[1, n, 0] = r * w * c
+        out[1, n, 1] = -r * w * s
+        out[1, n, 2] = vz
+        out[2, n, 0] = -r * w * w * s
+        out[2, n, 1] = -r * w * w * c
+        out[2, n, 2] = 0.0
+
+
+@njit(cache=True)
+def _circle(t, r, w, cx, cy, cz, out):  # pragma: no cover - compiled
+    for n in range(t.shape[0]):
+        c, s = math.cos(w * t[n]), math.sin(w * t[n])
+        out[0, n, 0] = r * c + cx
+        out[0, n, 1] = r * s + cy
+        out[0, n, 2] = cz
+        out[1, n, 0] = -r * w * s
+        out[1, n, 1] = r * w * c
+        out[1, n, 2] = 0.0
+        out[2, n, 0] = -r * w * w * c
+        out[2, n, 1] = -r * w * w * s
+        out[2, n, 2] = 0.0
+
+
+@njit(cache=True)
+def _figure_eight(t, a, w, cx, cy, cz, out):  # pragma: no cover - compiled
+    for n in range(t.shape[0]):
+        s1, c1 = math.sin(w * t[n]), math.cos(w * t[n])
+        s2, c2 = math.sin(2 * w * t[n]), math.cos(2 * w * t[n])
+        out[0, n, 0] = a * s1 + cx
+        out[0, n, 1] = 0.5 * a * s2 + cy
+        out[0, n, 2] = cz
+        out[1, n, 0] = a * w * c1
+        out[1, n, 1] = a * w * c2
+        out[1, n, 2] = 0.0
+        out[2, n, 0] = -a * w * w * s1
+        out[2, n, 1] = -2.0 * a * w * w * s2
+        out[2, n, 2] = 0.0
+
+
 @dataclass(frozen=True)
 class Reference:
     """Base class: subclasses implement :meth:`evaluate`."""
@@ -118,21 +176,7 @@ class Helix(Reference):
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
         t = _times(t, "Helix")
-        r, w, vz = self.radius, self.omega, self.climb_rate
-        s, c = np.sin(w * t), np.cos(w * t)
-        # Filled in place: this runs every env step (fewer temporaries than np.stack).
-        pos, vel, acc = (np.empty((*t.shape, 3)) for _ in range(3))
-        cx, cy, cz = self.center
-        pos[..., 0] = r * s + cx
-        pos[..., 1] = r * c + cy
-        pos[..., 2] = vz * t + cz
-        vel[..., 0] = r * w * c
-        vel[..., 1] = -r * w * s
-        vel[..., 2] = vz
-        acc[..., 0] = -r * w * w * s
-        acc[..., 1] = -r * w * w * c
-        acc[..., 2] = 0.0
-        return pos, vel, acc
+        return _compiled(_helix, t, self.radius, self.omega, self.climb_rate, *self.center)
 
 
 @dataclass(frozen=True)
@@ -171,13 +215,7 @@ class Circle(Reference):
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
         t = _times(t, "Circle")
-        r, w = self.radius, self.omega
-        c, s = np.cos(w * t), np.sin(w * t)
-        zero = np.zeros_like(t)
-        pos = np.stack([r * c, r * s, zero], axis=-1) + np.asarray(self.center)
-        vel = np.stack([-r * w * s, r * w * c, zero], axis=-1)
-        acc = np.stack([-r * w * w * c, -r * w * w * s, zero], axis=-1)
-        return pos, vel, acc
+        return _compiled(_circle, t, self.radius, self.omega, *self.center)
 
 
 @dataclass(frozen=True)
@@ -200,14 +238,7 @@ class FigureEight(Reference):
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
         t = _times(t, "FigureEight")
-        a, w = self.amplitude, self.omega
-        s1, c1 = np.sin(w * t), np.cos(w * t)
-        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
-        zero = np.zeros_like(t)
-        pos = np.stack([a * s1, 0.5 * a * s2, zero], axis=-1) + np.asarray(self.center)
-        vel = np.stack([a * w * c1, a * w * c2, zero], axis=-1)
-        acc = np.stack([-a * w * w * s1, -2.0 * a * w * w * s2, zero], axis=-1)
-        return pos, vel, acc
+        return _compiled(_figure_eight, t, self.amplitude, self.omega, *self.center)
 
 
 @dataclass(frozen=True)
