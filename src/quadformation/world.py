@@ -28,6 +28,7 @@ import math
 import types
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -638,6 +639,55 @@ _kernel_parallel = njit(cache=True, parallel=True, error_model="numpy")(
 )
 
 
+def kernel_args(
+    state: WorldState,
+    scenario: Scenario,
+    command: FloatArray,
+    mode: str = "acceleration",
+    gains: FloatArray | None = None,
+    limits: FloatArray | None = None,
+) -> tuple[Any, ...]:
+    """The step kernel's arguments for one control period, in its order (see :func:`step`).
+
+    For :func:`step` and for inspecting the compiled code
+    (``benchmarks/inspect_kernel.py``); ``_step_block`` takes a block's first
+    row and then these.
+    """
+    tc = scenario.time
+    if gains is None:
+        gains = scenario.gains.attitude_array()
+    if limits is None:
+        limits = limits_array(scenario)
+    pd, ad = state.pos_dist, state.att_dist
+    return (
+        state.x,
+        state.t,
+        state.ctrl,
+        command,
+        MODES[mode],
+        state.params,
+        scenario.vehicle.gravity,
+        tc.physics_step,
+        tc.substeps,
+        dynamics.INTEGRATORS[tc.integrator],
+        scenario.attitude_unit == "torque",
+        pd.bias,
+        pd.sinusoids,
+        pd.steps,
+        ad.bias,
+        ad.sinusoids,
+        ad.steps,
+        gains,
+        limits,
+        state.u_real,
+        state.lumped_position,
+        state.lumped_attitude,
+        state.applied,
+        state.peak,
+        state.saturated,
+    )
+
+
 def step(
     state: WorldState,
     scenario: Scenario,
@@ -660,44 +710,13 @@ def step(
         rngs: one generator per env advancing the gust processes (needed only if
             the scenario has gusts).
     """
-    m = MODES[mode]
-    tc = scenario.time
-    if gains is None:
-        gains = scenario.gains.attitude_array()
-    if limits is None:
-        limits = limits_array(scenario)
+    args = kernel_args(state, scenario, command, mode, gains, limits)
     if rngs is not None:
-        state.pos_dist.advance_gusts(tc.control_period, rngs)
-        state.att_dist.advance_gusts(tc.control_period, rngs)
+        dt = scenario.time.control_period
+        state.pos_dist.advance_gusts(dt, rngs)
+        state.att_dist.advance_gusts(dt, rngs)
     kernel = _kernel_parallel if state.batch >= PARALLEL_BATCH else _kernel_serial
-    pd, ad = state.pos_dist, state.att_dist
-    kernel(
-        state.x,
-        state.t,
-        state.ctrl,
-        command,
-        m,
-        state.params,
-        scenario.vehicle.gravity,
-        tc.physics_step,
-        tc.substeps,
-        dynamics.INTEGRATORS[tc.integrator],
-        scenario.attitude_unit == "torque",
-        pd.bias,
-        pd.sinusoids,
-        pd.steps,
-        ad.bias,
-        ad.sinusoids,
-        ad.steps,
-        gains,
-        limits,
-        state.u_real,
-        state.lumped_position,
-        state.lumped_attitude,
-        state.applied,
-        state.peak,
-        state.saturated,
-    )
+    kernel(*args)
     state.steps += 1
 
 
