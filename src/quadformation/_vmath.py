@@ -1,7 +1,7 @@
 """sin and cos in plain arithmetic, for the physics kernel's loops.
 
 numba lowers ``math.sin`` to a call into the C math library. The step kernel
-evaluates the thrust axis at every RK4 stage (12 sin/cos per agent and
+evaluates the thrust axis at every RK4 stage (12 sin/cos pairs per agent and
 physics substep) and the disturbance sinusoids' phases, and as library calls
 they dominated its cost. :func:`sincos` shares one Cody-Waite range reduction between
 sin and cos and evaluates both by Taylor polynomials: cheaper than the two

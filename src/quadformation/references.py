@@ -83,7 +83,7 @@ def _const(vec: Vec3, shape: tuple[int, ...]) -> np.ndarray:
 
 # The periodic references are evaluated by small compiled loops: they run once
 # per env step, and as a dozen numpy expressions on a handful of times the
-# per-call overhead (about 10 µs) was a tenth of a ParallelEnv step.
+# per-call overhead (about 10 µs) was a seventh of a ParallelEnv step.
 def _compiled(kernel: Any, t: np.ndarray, *args: float) -> Triple:
     flat = np.ascontiguousarray(t).reshape(-1)
     out = np.empty((3, flat.size, 3))
