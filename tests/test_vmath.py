@@ -1,4 +1,4 @@
-"""_vmath.sincos against numpy: accuracy, its constants, special values, SIMD."""
+"""_vmath.sincos and _vmath.pow against numpy: accuracy, constants, special values, SIMD."""
 
 from __future__ import annotations
 
@@ -80,3 +80,86 @@ def test_a_loop_over_them_compiles_to_simd() -> None:
     _run(np.ones(8))  # a loop of sincos alone
     ir = _eval.inspect_llvm(_eval.signatures[0])
     assert "x double>" in ir
+
+
+@njit(error_model="numpy")
+def _pow(x, a, out):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        out[i] = vm.pow(x[i], a[i])
+
+
+def _run_pow(x: np.ndarray, a: np.ndarray) -> np.ndarray:
+    out = np.empty(x.size)
+    _pow(np.ascontiguousarray(x, np.float64), np.ascontiguousarray(a, np.float64), out)
+    return out
+
+
+def _ulps(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    return np.abs(got - want) / np.spacing(np.abs(want))
+
+
+def test_ln2_parts_sum_to_ln2_and_multiply_exactly() -> None:
+    getcontext().prec = 70
+    ln2 = Decimal(2).ln()
+    assert abs(Decimal(vm.LN2_HI) + Decimal(vm.LN2_LO) - ln2) < Decimal(10) ** -25
+    # e·LN2_HI is exact for every binary exponent a double can have (and 2^54 more).
+    for e in range(-1200, 1201):
+        assert Decimal(e) * Decimal(vm.LN2_HI) == Decimal(e * vm.LN2_HI)
+
+
+def test_pow_matches_numpy_over_the_whole_range() -> None:
+    rng = np.random.default_rng(0)
+    x = 10.0 ** rng.uniform(-310, 300, 200_000)
+    a = rng.uniform(0.05, 3.0, x.size)
+    with np.errstate(over="ignore", under="ignore"):
+        want = x**a
+    ok = np.isfinite(want) & (want > np.finfo(float).tiny)  # normal results
+    assert ok.sum() > 100_000
+    assert _ulps(_run_pow(x, a)[ok], want[ok]).max() <= 3.0
+
+
+def test_pow_is_within_2_ulps_where_the_controllers_use_it() -> None:
+    """Errors and rates from 1e-8 to 100 raised to the gains' exponents (0.3 .. 1)."""
+    rng = np.random.default_rng(1)
+    x = 10.0 ** rng.uniform(-8, 2, 200_000)
+    a = rng.uniform(0.3, 1.0, x.size)
+    ulps = _ulps(_run_pow(x, a), x**a)
+    assert ulps.max() <= 2.0
+    assert ulps.mean() < 0.6
+
+
+def test_pow_special_values_are_numpys() -> None:
+    x = np.array([0.0, np.inf, np.nan, 1.0, 5e-324, 1e-310, 4.0, 1e308, 2.0, 0.5])
+    a = np.array([0.75, 0.75, 0.75, 0.3, 0.5, 0.5, 0.5, 2.0, 1200.0, 1200.0])
+    with np.errstate(over="ignore", under="ignore"):
+        want = x**a
+    got = _run_pow(x, a)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    finite = np.isfinite(want) & (want != 0)
+    assert _ulps(got[finite], want[finite]).max() <= 3.0
+    assert np.array_equal(got[~finite & ~np.isnan(want)], want[~finite & ~np.isnan(want)])
+
+
+def test_a_loop_over_pow_compiles_to_simd_without_library_calls() -> None:
+    _run_pow(np.ones(8), np.ones(8))
+    ir = _pow.inspect_llvm(_pow.signatures[0])
+    assert "x double>" in ir
+    assert "@llvm.pow" not in ir and "@pow" not in ir
+
+
+@njit
+def _fma_error(a, b):  # pragma: no cover - compiled
+    p = a * b
+    return p, vm.fma(a, b, -p)
+
+
+def test_fma_rounds_once() -> None:
+    """fma(a, b, −a·b) is the exact rounding error of the product (two roundings would give 0)."""
+    rng = np.random.default_rng(2)
+    getcontext().prec = 70
+    nonzero = 0
+    for a, b in rng.uniform(-10, 10, (200, 2)):
+        p, err = _fma_error(a, b)
+        assert Decimal(p) + Decimal(err) == Decimal(a) * Decimal(b)
+        nonzero += err != 0.0
+    assert nonzero > 150

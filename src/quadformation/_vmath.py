@@ -1,4 +1,4 @@
-"""sin and cos in plain arithmetic, for the physics kernel's loops.
+"""sin, cos and powers in plain arithmetic, for the physics kernel's loops.
 
 numba lowers ``math.sin`` to a call into the C math library. The step kernel
 evaluates the thrust axis at every RK4 stage (12 sin/cos pairs per agent and
@@ -13,13 +13,25 @@ Accuracy (``tests/test_vmath.py``, against numpy): within 2.3e-16 absolute for
 past that the error grows slowly with |x|, it does not break. inf and NaN give
 NaN. The series stop where their truncation is below 2e-18 on the reduced
 interval |r| <= π/4, so the coefficients are plain 1/n!, nothing fitted.
+
+:func:`pow` is ``x**a`` for x >= 0 (the paper's sig^a): exp(a·ln x) from the
+float's exponent bits and two series with plain coefficients (2/(2k+3) for the
+logarithm, 1/n! for the exponential), evaluated by Estrin's scheme with FMAs
+(:func:`fma`, the FMA instruction whatever the caller's fastmath flags). The
+attitude law calls it twice per axis and substep; the C library's pow is a
+call LLVM cannot vectorise, so it ran lane by lane inside the vectorised row
+loop. Accuracy (``tests/test_vmath.py``, against numpy): within 3 ulps over
+10^-310 .. 10^300, within 2 ulps for the arguments the controllers meet; glibc's
+is within 1.
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 # π/2 in three parts for Cody-Waite reduction: HI and MID hold 31 and 32
 # significant bits, so k·HI and k·MID are exact for |k| < 2^20, and the three sum
@@ -68,3 +80,128 @@ def sincos(x: float) -> tuple[float, float]:
 def sin(x: float) -> float:
     """sin x (see :func:`sincos`)."""
     return sincos(x)[0]
+
+
+@intrinsic
+def _bits(typingctx, x):  # pragma: no cover - compiled
+    """The IEEE-754 bits of a float64, as an int64 (a bitcast, no instruction)."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, n):  # pragma: no cover - compiled
+    """The float64 whose IEEE-754 bits are the int64 ``n``."""
+    if n != types.int64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@intrinsic
+def fma(typingctx, a, b, c):  # pragma: no cover - compiled
+    """``a·b + c`` with one rounding (LLVM's ``llvm.fma``: the FMA instruction where
+    the CPU has one), whatever the caller's fastmath flags."""
+    if not all(t == types.float64 for t in (a, b, c)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+# ln 2 in two parts: LN2_HI holds 32 significant bits, so e·LN2_HI is exact for
+# every binary exponent e, and the two sum to ln 2 within 2e-26
+# (tests/test_vmath.py checks both).
+LN2_HI = 6.93147180369123816490e-01
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.44269504088896338700e00
+SQRT2 = 1.41421356237309514547e00
+_MANTISSA = (1 << 52) - 1
+_ONE_BITS = 1023 << 52
+_SMALLEST_NORMAL = 2.2250738585072014e-308
+# ln m = 2·atanh(s) = 2s + s·z·Σ_k 2/(2k+3)·z^k, s = (m − 1)/(m + 1), z = s²; for
+# m in [√2/2, √2], z <= (3 − 2√2)² < 0.0295 and the terms past z^11 are below 2^-60.
+_LOG = tuple(2.0 / (2 * k + 3) for k in range(12))  # z^0 … z^11
+# e^r for |r| <= ln2/2: Taylor to r^14, the rest below 2e-19.
+_EXP = tuple(1.0 / math.factorial(n) for n in range(15))  # r^0 … r^14
+
+
+@njit(cache=True, inline="always")
+def _log_positive(x: float) -> tuple[float, float]:
+    """ln x = e·LN2_HI + rest for finite x > 0 (denormals included); returns ``(e, rest)``.
+
+    The first term is kept apart so that the caller can multiply it exactly."""
+    tiny = x < _SMALLEST_NORMAL
+    if tiny:
+        x = x * 18014398509481984.0  # 2^54: into the normal range
+    bits = _bits(x)
+    e = float((bits >> 52) - 1023) - (54.0 if tiny else 0.0)
+    m = _from_bits((bits & _MANTISSA) | _ONE_BITS)  # x = m·2^e, m in [1, 2)
+    if m > SQRT2:
+        m = 0.5 * m
+        e = e + 1.0
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    # Estrin's scheme: the series in four levels of FMAs instead of eleven.
+    c = _LOG
+    z2 = z * z
+    z4 = z2 * z2
+    z8 = z4 * z4
+    q0 = fma(fma(c[3], z, c[2]), z2, fma(c[1], z, c[0]))
+    q1 = fma(fma(c[7], z, c[6]), z2, fma(c[5], z, c[4]))
+    q2 = fma(fma(c[11], z, c[10]), z2, fma(c[9], z, c[8]))
+    tail = fma(q2, z8, fma(q1, z4, q0))
+    return e, fma(e, LN2_LO, fma(s * z, tail, 2.0 * s))
+
+
+@njit(cache=True, inline="always")
+def _exp(y: float, y_lo: float) -> float:
+    """e^(y + y_lo) for finite y, |y_lo| <= 1e-15·|y| (0 below about −745, inf above 709.8)."""
+    y = min(1400.0, max(-1400.0, y))  # beyond both the result is 0 or inf anyway
+    k = float(math.floor(y * INV_LN2 + 0.5))
+    r = fma(-k, LN2_LO, fma(-k, LN2_HI, y) + y_lo)  # |r| <= ln2/2 + tiny
+    c = _EXP
+    r2 = r * r
+    r4 = r2 * r2
+    r8 = r4 * r4
+    q0 = fma(fma(c[3], r, c[2]), r2, fma(c[1], r, c[0]))
+    q1 = fma(fma(c[7], r, c[6]), r2, fma(c[5], r, c[4]))
+    q2 = fma(fma(c[11], r, c[10]), r2, fma(c[9], r, c[8]))
+    q3 = fma(c[14], r2, fma(c[13], r, c[12]))
+    p = fma(fma(q3, r4, q2), r8, fma(q1, r4, q0))
+    # 2^k as two normal factors, so that results in the denormal range round once.
+    k1 = math.floor(0.5 * k)
+    k2 = int(k) - k1
+    return p * _from_bits((k1 + 1023) << 52) * _from_bits((k2 + 1023) << 52)
+
+
+@njit(cache=True, inline="always")
+def pow(x: float, a: float) -> float:
+    """``x**a`` for x >= 0 and finite a > 0 (0 at x = 0, inf at inf, NaN at NaN).
+
+    ``exp(a·ln x)`` with a·ln x carried in two parts (the exponent's share
+    multiplied exactly by an FMA), so the error does not grow with |a·ln x|."""
+    if x == 0.0:
+        return 0.0
+    if x == math.inf or x != x:
+        return x
+    e, rest = _log_positive(x)
+    big = e * LN2_HI  # exact
+    p = a * big
+    err = fma(a, big, -p)  # a·big = p + err exactly
+    q = a * rest
+    y = p + q  # Fast2Sum: |p| >= |q| (|rest| <= ln2/2 + tiny, and p = 0 when e = 0)
+    return _exp(y, ((p - y) + q) + err)

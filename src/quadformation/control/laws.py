@@ -14,6 +14,8 @@ import math
 
 from numba import njit
 
+from .. import _vmath as vm
+
 # Derivative sources for the desired attitude's feed-forward in (32).
 DERIV_NONE = 0
 DERIV_LEVANT = 1
@@ -33,8 +35,8 @@ def _with_sign_of(x: float, magnitude: float) -> float:
 
 @njit(cache=True, inline="always")
 def sig(x: float, alpha: float) -> float:
-    """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0), for α > 0."""
-    return _with_sign_of(x, abs(x) ** alpha)
+    """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0), for α > 0 (the power is ``_vmath.pow``)."""
+    return _with_sign_of(x, vm.pow(abs(x), alpha))
 
 
 @njit(cache=True, inline="always")
