@@ -229,9 +229,9 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # loop over its rows reads contiguous memory with a constant trip count, and
 # LLVM (numba 0.68, this machine) vectorises it to 4 float64 lanes: the row loop
 # of an uncached build's ``_step_block.inspect_llvm(...)`` holds packed
-# ``<4 x double>`` sqrt and floor. The C library's pow (the attitude law's
-# sig^β, twice per axis) has no vector form, so it runs lane by lane inside the
-# vector loop. With 8 rows a single n = 3 env costs two vector iterations.
+# ``<4 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
+# attitude law's powers come from ``_vmath`` (``benchmarks/inspect_kernel.py``
+# prints the counts). With 8 rows a single n = 3 env costs two vector iterations.
 BLOCK = 8
 N_CHANNELS = 6  # δ (3, m/s²) then d (3, rad/s²)
 # Fields of a block's work array, each BLOCK values long.
