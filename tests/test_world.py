@@ -209,6 +209,21 @@ def test_team_errors_vanish_in_formation_on_the_reference() -> None:
     assert np.all(e_f > 0.2)
 
 
+@pytest.mark.parametrize(
+    ("limit_deg", "expected"), [(20.0, 2), (29.0, 2), (31.0, 0), (180.0, 0), (360.0, 0)]
+)
+def test_tilt_crash_compares_the_tilt_with_the_limit(limit_deg: float, expected: int) -> None:
+    """One agent rolled 30° (tilt acos(cφ·cθ) = 30°): code 2 exactly when the limit is below."""
+    sc = load_scenario("paper")
+    sc = sc.replace(termination={"tilt_limit_deg": limit_deg})
+    s = world.reset(sc, world.generators(0, 1))
+    pd, _, _ = sc.reference(s.t)
+    s.x[..., 0:3] = pd[:, None, :] + sc.offsets - sc.offsets.mean(axis=0)
+    s.x[0, 1, 6] = np.deg2rad(30.0)
+    _, _, reason = world.assess(s, sc)
+    assert reason[0] == expected
+
+
 def test_lumped_position_is_disturbance_plus_mass_gap() -> None:
     """The logged δ of (20): δ(t) + T·(1/m − 1/m°)·n̂, with a wind and a 30 % mass error."""
     wind = [0.5, -0.2, 0.1]

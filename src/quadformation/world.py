@@ -725,6 +725,7 @@ def _errors_and_crash(
     x, pd, edges, offsets, tilt_limit, bound, ground, has_ground, e_f, e_c, reason
 ):  # pragma: no cover - compiled
     nb, na = x.shape[0], x.shape[1]
+    cos_tilt_limit = math.cos(min(tilt_limit, math.pi))  # limits >= 180° never trigger
     for b in range(nb):
         acc = 0.0
         for e in range(edges.shape[0]):
@@ -733,15 +734,13 @@ def _errors_and_crash(
                 d = (x[b, i, k] - offsets[i, k]) - (x[b, j, k] - offsets[j, k])
                 acc += d * d
         e_f[b] = math.sqrt(acc)
-        c = np.zeros(3)
+        c0, c1, c2 = 0.0, 0.0, 0.0  # scalars: an array here was one allocation per env
         for i in range(na):
-            for k in range(3):
-                c[k] += x[b, i, k]
-        sq = 0.0
-        for k in range(3):
-            d = c[k] / na - pd[b, k]
-            sq += d * d
-        e_c[b] = math.sqrt(sq)
+            c0 += x[b, i, 0]
+            c1 += x[b, i, 1]
+            c2 += x[b, i, 2]
+        d0, d1, d2 = c0 / na - pd[b, 0], c1 / na - pd[b, 1], c2 / na - pd[b, 2]
+        e_c[b] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         finite = True
         for i in range(na):
             for k in range(x.shape[2]):
@@ -750,17 +749,17 @@ def _errors_and_crash(
         if not finite:
             reason[b] = 1
             continue
-        max_tilt, max_dist, min_z = 0.0, 0.0, math.inf
+        # tilt = acos(cφ·cθ) > limit  ⟺  cφ·cθ < cos(limit) (acos decreases): no acos.
+        min_cos_tilt, max_dist, min_z = 1.0, 0.0, math.inf
         for i in range(na):
-            ct = math.cos(x[b, i, 6]) * math.cos(x[b, i, 7])
-            max_tilt = max(max_tilt, math.acos(min(1.0, max(-1.0, ct))))
+            min_cos_tilt = min(min_cos_tilt, math.cos(x[b, i, 6]) * math.cos(x[b, i, 7]))
             dd = 0.0
             for k in range(3):
                 dk = x[b, i, k] - pd[b, k]
                 dd += dk * dk
             max_dist = max(max_dist, math.sqrt(dd))
             min_z = min(min_z, x[b, i, 2])
-        if max_tilt > tilt_limit:
+        if min_cos_tilt < cos_tilt_limit:
             reason[b] = 2
         elif max_dist > bound:
             reason[b] = 3
