@@ -291,8 +291,10 @@ def channel_series(
 
     Each sinusoid costs one ``sincos`` of its phase at ``t0`` and one of ``ω·dt``;
     later points rotate the pair by the angle-addition formulas (4 products per
-    point instead of a sine). Point 0 equals :func:`channel_value` exactly; the
-    rotation adds a few ulps of the amplitude per point (``tests/test_disturbances.py``).
+    point instead of a sine). Compiled with the same flags, point 0 equals
+    :func:`channel_value` exactly (the kernel's FMA contraction moves both at
+    rounding level); the rotation adds a few ulps of the amplitude per point
+    (``tests/test_disturbances.py``).
     """
     for j in range(n):
         out[start + j * stride] = bias[b, i, k]
