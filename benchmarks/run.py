@@ -121,7 +121,12 @@ def machine() -> dict[str, object]:
 
 
 # --------------------------------------------------------------------------- peers
-PEERS = {"mpe": ("mpe2", "MPE2 simple_spread_v3"), "vmas": ("vmas", "VMAS drone")}
+# The module each peer needs: mpe2 1.2 dropped simple_spread_v3, so the check
+# imports that module, not just the package.
+PEERS = {
+    "mpe": ("mpe2.simple_spread_v3", "MPE2 simple_spread_v3"),
+    "vmas": ("vmas", "VMAS drone"),
+}
 
 
 def select_peers(spec: str) -> dict[str, str | None]:
@@ -147,7 +152,7 @@ def select_peers(spec: str) -> dict[str, str | None]:
         try:
             importlib.import_module(module)
         except ImportError as exc:
-            out[key] = f"not installed ({type(exc).__name__}: {exc}); pip install mpe2 vmas"
+            out[key] = f"not installed ({type(exc).__name__}: {exc}); pip install -e '.[bench]'"
         else:
             out[key] = None
     return out

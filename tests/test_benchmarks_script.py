@@ -56,7 +56,7 @@ def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> dict
 
 
 def test_quick_run_with_peers(tmp_path: Path) -> None:
-    _needs("mpe2", "vmas", "stable_baselines3", "matplotlib")
+    _needs("mpe2.simple_spread_v3", "vmas", "stable_baselines3", "matplotlib")
     res = _run(tmp_path)
     assert res["peers_skipped"] == {}
     assert res["pz"]["ratio"] > 0
@@ -93,3 +93,19 @@ def test_peers_option() -> None:
     assert mod.select_peers("none") == {"mpe": "left out (--peers)", "vmas": "left out (--peers)"}
     with pytest.raises(SystemExit, match="unknown peer"):
         mod.select_peers("mpe,gym")
+
+
+def test_an_mpe2_without_simple_spread_v3_is_reported(tmp_path: Path, monkeypatch) -> None:
+    """mpe2 1.2 replaced simple_spread_v3 by v4: the peer is skipped with the reason."""
+    spec = importlib.util.spec_from_file_location("bench_run", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    (tmp_path / "mpe2").mkdir()
+    (tmp_path / "mpe2" / "__init__.py").write_text("")
+    (tmp_path / "mpe2" / "simple_spread_v4.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in [m for m in sys.modules if m == "mpe2" or m.startswith("mpe2.")]:
+        monkeypatch.delitem(sys.modules, name)
+    why = mod.select_peers("mpe")["mpe"]
+    assert why is not None and "simple_spread_v3" in why and "[bench]" in why
