@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
@@ -58,14 +59,16 @@ def _horner(coeffs: tuple[float, ...], z: float) -> float:
 @njit(cache=True, inline="always")
 def sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)`` with one shared range reduction."""
-    k = math.floor(x * TWO_OVER_PI + 0.5)
+    # np.floor, not math.floor: numba's math.floor returns an int, and the round
+    # trip through int64 cost two conversions per call (and broke past 2^63).
+    k = np.floor(x * TWO_OVER_PI + 0.5)
     r = ((x - k * PIO2_HI) - k * PIO2_MID) - k * PIO2_LO
     z = r * r
     # |r| <= π/4: the series to r^17 (sin) and r^16 (cos) leave < 2e-18.
     s = r + r * z * _horner(_SIN, z)
     c = 1.0 + z * _horner(_COS, z)
     # Quadrant q = k mod 4: sin x is (s, c, −s, −c)[q] and cos x is (c, −s, −c, s)[q].
-    q = k - 4.0 * math.floor(k * 0.25)
+    q = k - 4.0 * np.floor(k * 0.25)
     odd = q == 1.0 or q == 3.0
     sn = c if odd else s
     cs = s if odd else c
@@ -171,7 +174,7 @@ def _log_positive(x: float) -> tuple[float, float]:
 def _exp(y: float, y_lo: float) -> float:
     """e^(y + y_lo) for finite y, |y_lo| <= 1e-15·|y| (0 below about −745, inf above 709.8)."""
     y = min(1400.0, max(-1400.0, y))  # beyond both the result is 0 or inf anyway
-    k = float(math.floor(y * INV_LN2 + 0.5))
+    k = np.floor(y * INV_LN2 + 0.5)
     r = fma(-k, LN2_LO, fma(-k, LN2_HI, y) + y_lo)  # |r| <= ln2/2 + tiny
     c = _EXP
     r2 = r * r
@@ -183,9 +186,9 @@ def _exp(y: float, y_lo: float) -> float:
     q3 = fma(c[14], r2, fma(c[13], r, c[12]))
     p = fma(fma(q3, r4, q2), r8, fma(q1, r4, q0))
     # 2^k as two normal factors, so that results in the denormal range round once.
-    k1 = math.floor(0.5 * k)
-    k2 = int(k) - k1
-    return p * _from_bits((k1 + 1023) << 52) * _from_bits((k2 + 1023) << 52)
+    k1 = np.floor(0.5 * k)
+    k2 = k - k1
+    return p * _from_bits((int(k1) + 1023) << 52) * _from_bits((int(k2) + 1023) << 52)
 
 
 @njit(cache=True, inline="always")

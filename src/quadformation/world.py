@@ -278,6 +278,14 @@ def _pack(
                 cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d, tilt_max
             )
             ang = (phi_d, theta_d, psi_d)
+            if mode == MODE_ACCEL and c[15] == 0.0:
+                # A new inner loop: its differentiators start at Φ_d and its
+                # observers at the measured rates. Here, not in the substep loop,
+                # where a per-row choice between two loads became a gather.
+                for k in range(3):
+                    w[(_C + 6 + 3 * k) * BLOCK + r] = ang[k]
+                    w[(_C + k) * BLOCK + r] = y[9 + k]
+                w[(_C + 15) * BLOCK + r] = 1.0
         else:
             thrust = cmd[b, i, 0]
             for k in range(3):
@@ -312,7 +320,7 @@ def _pack(
 
 @njit(cache=True, inline="always")
 def _axis_torque(
-    mode, ang_d, ang, rate, z, what, dhat, first, cmd_tau, jl_nom, lj_nom, h, a_p, a_d, beta1,
+    mode, ang_d, ang, rate, z, what, dhat, cmd_tau, jl_nom, lj_nom, h, a_p, a_d, beta1,
     beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, lim,
 ):  # fmt: skip
     """One axis of the inner loop for one substep, on scalars.
@@ -326,8 +334,7 @@ def _axis_torque(
     """
     tau = 0.0
     if mode == MODE_ACCEL:
-        z0 = ang_d if first else z[0]
-        z = laws.differentiate(z0, z[1], z[2], ang_d, deriv, lip, omega, h)
+        z = laws.differentiate(z[0], z[1], z[2], ang_d, deriv, lip, omega, h)
         alpha = laws.attitude_law(
             ang_d, z[1], z[2], ang, rate, dhat if use_obs else 0.0, a_p, a_d, beta1, beta2
         )
@@ -338,9 +345,7 @@ def _axis_torque(
     if clipped:
         tau = min(lim, max(-lim, tau))
     if mode == MODE_ACCEL:  # (30) with the torque actually applied
-        what, dhat = laws.observer_step(
-            rate if first else what, dhat, rate, lj_nom * tau, rho1, rho2, h
-        )
+        what, dhat = laws.observer_step(what, dhat, rate, lj_nom * tau, rho1, rho2, h)
     return tau, clipped, z, what, dhat
 
 
@@ -376,7 +381,6 @@ def _advance_block(
                 w[(_ANG + 0) * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r],
                 0.0, 0.0, 0.0,
             )  # fmt: skip
-        first = w[(_C + 15) * BLOCK + r] == 0.0  # first sample: start differentiators at Φ_d
         tau0, clip0, z0, what0, dhat0 = _axis_torque(
             mode,
             w[(_ANG + 0) * BLOCK + r],
@@ -389,7 +393,6 @@ def _advance_block(
             ),
             w[(_C + 0) * BLOCK + r],
             w[(_C + 3) * BLOCK + r],
-            first,
             w[(_CMD_TAU + 0) * BLOCK + r],
             w[(_JL_NOM + 0) * BLOCK + r],
             w[(_LJ_NOM + 0) * BLOCK + r],
@@ -407,7 +410,6 @@ def _advance_block(
             ),
             w[(_C + 1) * BLOCK + r],
             w[(_C + 4) * BLOCK + r],
-            first,
             w[(_CMD_TAU + 1) * BLOCK + r],
             w[(_JL_NOM + 1) * BLOCK + r],
             w[(_LJ_NOM + 1) * BLOCK + r],
@@ -425,7 +427,6 @@ def _advance_block(
             ),
             w[(_C + 2) * BLOCK + r],
             w[(_C + 5) * BLOCK + r],
-            first,
             w[(_CMD_TAU + 2) * BLOCK + r],
             w[(_JL_NOM + 2) * BLOCK + r],
             w[(_LJ_NOM + 2) * BLOCK + r],
@@ -459,8 +460,6 @@ def _advance_block(
             w[(_LJ + 1) * BLOCK + r] * tau1,
             w[(_LJ + 2) * BLOCK + r] * tau2,
         )
-        if mode == MODE_ACCEL:
-            w[(_C + 15) * BLOCK + r] = 1.0
         axis = dynamics.thrust_direction(y[6], y[7], y[8])
         a_nom = w[_A_NOM * BLOCK + r]
         w[(_ACC + 0) * BLOCK + r] += a_nom * axis[0]
