@@ -69,7 +69,10 @@ class FormationSB3VecEnv(VecEnv):
         flat = obs.reshape(self.num_envs, -1)
         done_env = term | trunc
         dones = np.repeat(done_env, n)
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        # Every row's info carries TimeLimit.truncated (SB3 reads it on done rows):
+        # copies of one template, cheaper than a setdefault pass over B·n dicts.
+        template = {"TimeLimit.truncated": False}
+        infos: list[dict[str, Any]] = [template.copy() for _ in range(self.num_envs)]
         if done_env.any():
             rows_env = np.flatnonzero(done_env)
             for b in rows_env:
@@ -87,8 +90,6 @@ class FormationSB3VecEnv(VecEnv):
             fresh = core.observe(rows_env).reshape(len(rows_env) * n, -1)
             rows = (rows_env[:, None] * n + np.arange(n)).reshape(-1)
             flat[rows] = fresh
-        for d in infos:
-            d.setdefault("TimeLimit.truncated", False)
         return flat, rew.reshape(-1).astype(np.float32), dones, infos
 
     # -- VecEnv plumbing ---------------------------------------------------------------------
