@@ -67,38 +67,43 @@ def test_step_before_and_after() -> None:
 
 
 @njit
-def _series(bias, sinusoids, steps, b, i, k, t0, dt, n, divisor, start, stride):  # pragma: no cover
+def _series(bias, sinusoids, steps, env, agent, k, t, dt, n, start, stride):  # pragma: no cover
     out = np.full(start + n * stride, -7.0)
-    D.channel_series(bias, sinusoids, steps, b, i, k, t0, dt, n, divisor, out, start, stride)
+    work = np.full(5 * env.shape[0], np.nan)
+    D.channel_series(bias, sinusoids, steps, env, agent, k, t, dt, n, out, start, stride, work)
     return out
 
 
-@pytest.mark.parametrize("divisor", [1.0, 0.0217])
-def test_channel_series_matches_channel_value_at_every_point(divisor: float) -> None:
-    """The kernel's stage-time series (rotation recurrence) against the direct sum."""
+def test_channel_series_matches_channel_value_at_every_point() -> None:
+    """The kernel's stage-time series (rotation recurrence, a block of rows at once)
+    against the direct sum, each row at its own env's time."""
     specs = [
         {"type": "paper"},
         {"type": "sinusoid", "amplitude": 1.5, "frequency": 40.0, "random_phase": True},
         {"type": "step", "time": 3.0055, "value": [0.25, -1.0, 2.0]},
         {"type": "constant", "value": [0.1, 0.2, -0.3]},
     ]
-    arr = _compile(specs, batch=2, n=2)
-    t0, dt, n = 2.995, 0.0005, 41  # spans the step at 3.0055 s
-    times = t0 + np.arange(n) * dt
-    direct = np.stack([arr.value(np.full(2, tj)) for tj in times], axis=-1) / divisor
-    for b, i, k in np.ndindex(2, 2, 3):
-        out = _series(arr.bias, arr.sinusoids, arr.steps, b, i, k, t0, dt, n, divisor, 2, 3)
-        got = out[2::3]
-        assert got[0] == direct[b, i, k, 0]  # the first point is channel_value's own
-        # Both sides round: the recurrence ~2 ulps of the amplitude per point, the
-        # direct sum its phase ω·t (ω times an ulp of t).
-        amp = np.abs(arr.sinusoids[b, i, :, 0, k]).sum()
-        omega = np.abs(arr.sinusoids[b, i, :, 1, k]).max()
-        eps = np.finfo(float).eps
-        tol = amp * (2 * n * eps + omega * np.spacing(times[-1])) / divisor
-        np.testing.assert_allclose(got, direct[b, i, k], rtol=0, atol=tol)
-        untouched = np.delete(out, np.arange(2, out.size, 3))
-        assert np.all(untouched == -7.0)
+    arr = _compile(specs, batch=3, n=2)
+    t = np.array([2.995, 2.9951, 3.001])  # each spans the step at 3.0055 s
+    dt, n = 0.0005, 41
+    env = np.array([1, 2, 2, 0, 1])  # rows in any order, one twice
+    agent = np.array([1, 0, 1, 0, 1])
+    start, stride = 2, env.size + 1  # one untouched slot per point
+    direct = np.stack([arr.value(t + j * dt) for j in range(n)], axis=-1)  # (B, n, 3, points)
+    eps = np.finfo(float).eps
+    for k in range(3):
+        out = _series(arr.bias, arr.sinusoids, arr.steps, env, agent, k, t, dt, n, start, stride)
+        for r, (b, i) in enumerate(zip(env, agent, strict=True)):
+            got = out[start + r :: stride][:n]
+            assert got[0] == direct[b, i, k, 0]  # the first point is channel_value's own
+            # Both sides round: the recurrence ~2 ulps of the amplitude per point, the
+            # direct sum its phase ω·t (ω times an ulp of t).
+            amp = np.abs(arr.sinusoids[b, i, :, 0, k]).sum()
+            omega = np.abs(arr.sinusoids[b, i, :, 1, k]).max()
+            tol = amp * (2 * n * eps + omega * np.spacing(t[b] + n * dt))
+            np.testing.assert_allclose(got, direct[b, i, k], rtol=0, atol=tol)
+        written = [start + j * stride + r for j in range(n) for r in range(env.size)]
+        assert np.all(np.delete(out, written) == -7.0)
 
 
 def test_sinusoid_fixed_phase() -> None:

@@ -274,45 +274,63 @@ def channel_series(
     bias: FloatArray,
     sinusoids: FloatArray,
     steps: FloatArray,
-    b: int,
-    i: int,
+    env: np.ndarray,
+    agent: np.ndarray,
     k: int,
-    t0: float,
+    t: FloatArray,
     dt: float,
     n: int,
-    divisor: float,
     out: FloatArray,
     start: int,
     stride: int,
+    work: FloatArray,
 ) -> None:
-    """:func:`channel_value` at ``t0 + j·dt``, j = 0 .. n − 1, divided by
-    ``divisor``, into ``out[start + j·stride]``: the physics kernel's stage times of
-    one period (the divisor is the inertia for a disturbance given as a torque).
+    """:func:`channel_value`, axis ``k``, of agents ``(env[r], agent[r])``,
+    r = 0 .. width − 1, at their env's ``t + j·dt``, j = 0 .. n − 1, into
+    ``out[start + j·stride + r]``: the physics kernel's stage times of one period
+    for a block of rows. ``work`` is scratch of at least ``5·width`` floats.
 
-    Each sinusoid costs one ``sincos`` of its phase at ``t0`` and one of ``ω·dt``;
+    Each sinusoid costs one ``sincos`` of its phase at ``t`` and one of ``ω·dt``;
     later points rotate the pair by the angle-addition formulas (4 products per
-    point instead of a sine). Compiled with the same flags, point 0 equals
+    point instead of a sine). The loops over points run across the rows, whose
+    recurrences are independent, so they vectorise instead of waiting on one
+    row's chain. Compiled with the same flags, point 0 equals
     :func:`channel_value` exactly (the kernel's FMA contraction moves both at
     rounding level); the rotation adds a few ulps of the amplitude per point
     (``tests/test_disturbances.py``).
     """
-    for j in range(n):
-        out[start + j * stride] = bias[b, i, k]
+    width = env.shape[0]
+    amp, sn_at, cs_at, sd_at, cd_at = 0, width, 2 * width, 3 * width, 4 * width
+    for r in range(width):
+        b, i = env[r], agent[r]
+        for j in range(n):
+            out[start + j * stride + r] = bias[b, i, k]
     for s in range(sinusoids.shape[2]):
-        amp = sinusoids[b, i, s, 0, k]
-        omega = sinusoids[b, i, s, 1, k]
-        sn, cs = vm.sincos(omega * t0 + sinusoids[b, i, s, 2, k])
-        sd, cd = vm.sincos(omega * dt)
+        for r in range(width):
+            b, i = env[r], agent[r]
+            omega = sinusoids[b, i, s, 1, k]
+            work[amp + r] = sinusoids[b, i, s, 0, k]
+            work[sn_at + r] = omega * t[b] + sinusoids[b, i, s, 2, k]
+            work[sd_at + r] = omega * dt
+        for r in range(width):
+            sn, cs = vm.sincos(work[sn_at + r])
+            sd, cd = vm.sincos(work[sd_at + r])
+            work[sn_at + r], work[cs_at + r] = sn, cs
+            work[sd_at + r], work[cd_at + r] = sd, cd
         for j in range(n):
-            out[start + j * stride] += amp * sn
-            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+            at = start + j * stride
+            for r in range(width):
+                sn, cs = work[sn_at + r], work[cs_at + r]
+                sd, cd = work[sd_at + r], work[cd_at + r]
+                out[at + r] += work[amp + r] * sn
+                work[sn_at + r] = sn * cd + cs * sd
+                work[cs_at + r] = cs * cd - sn * sd
     for s in range(steps.shape[2]):
-        for j in range(n):
-            if t0 + j * dt >= steps[b, i, s, 0]:
-                out[start + j * stride] += steps[b, i, s, 1 + k]
-    if divisor != 1.0:
-        for j in range(n):
-            out[start + j * stride] /= divisor
+        for r in range(width):
+            b, i = env[r], agent[r]
+            for j in range(n):
+                if t[b] + j * dt >= steps[b, i, s, 0]:
+                    out[start + j * stride + r] += steps[b, i, s, 1 + k]
 
 
 @njit(cache=True)

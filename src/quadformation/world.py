@@ -18,8 +18,9 @@ each equation in ``dynamics`` and ``control.laws``. It works on blocks of
 ``BLOCK`` agent rows held field-major: per control period a block is packed
 (command → thrust and Φ_d, the disturbances at every RK4 stage time), advanced
 substep by substep in a loop over its rows, and unpacked. The maths in that
-loop uses ``_vmath``'s polynomial sin/cos instead of C library calls. A
-threaded build of the same kernel runs the blocks of large batches in parallel.
+loop uses ``_vmath``'s polynomial sin/cos and powers instead of C library
+calls. A threaded build of the same kernel runs large batches as runs of
+consecutive blocks in parallel.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from ._types import (
     FloatArray,
 )
 from .control import laws
-from .disturbances import ChannelArrays, channel_series, channel_value
+from .disturbances import ChannelArrays, channel_series
 from .scenario import Scenario
 
 MODE_ACCEL = 0
@@ -65,6 +66,10 @@ COMMAND_DIM = {MODE_ACCEL: 3, MODE_ACCEL_IDEAL: 3, MODE_THRUST_TORQUE: 4}
 CTRL_DIM = 16
 # Batches at least this large use the multi-threaded build of the step kernel.
 PARALLEL_BATCH = 64
+# The kernel splits the blocks of a batch into at most this many runs of
+# consecutive blocks, the threaded build's unit of work (many runs per thread,
+# for balance; one allocation and one call per run).
+RUNS = 64
 
 
 @dataclass(eq=False)
@@ -228,7 +233,7 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # and dropped). A block's arrays are field-major, BLOCK values per field, so the
 # loop over its rows reads contiguous memory with a constant trip count, and
 # LLVM (numba 0.68, this machine) vectorises it to 4 float64 lanes: the row loop
-# of an uncached build's ``_step_block.inspect_llvm(...)`` holds packed
+# of an uncached build's ``_step_blocks.inspect_llvm(...)`` holds packed
 # ``<4 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
 # attitude law's powers come from ``_vmath`` (``benchmarks/inspect_kernel.py``
 # prints the counts). With 8 rows a single n = 3 env costs two vector iterations.
@@ -251,19 +256,23 @@ _LJ = _A_NOM + 1  # true l/J (c/J for yaw), 3
 _JL_NOM = _LJ + 3  # nominal J°/l° (J°/c° for yaw), 3
 _LJ_NOM = _JL_NOM + 3  # nominal l°/J° (c°/J° for yaw), 3
 _DIST = _LJ_NOM + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
-N_FIELDS = _DIST + 3 * N_CHANNELS
+_WORK = _DIST + 3 * N_CHANNELS  # scratch of disturbances.channel_series, 5
+_E = _WORK + 5  # thrust axis at the end of the period, 3
+N_FIELDS = _E + 3
 
 
 @njit(cache=True, inline="always")
 def _pack(
-    w, dt, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
+    w, dt, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
     pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
 ):  # fmt: skip
     """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` and their disturbances at every
-    RK4 stage time of the period into ``dt`` (past the end: row r0 again)."""
+    RK4 stage time of the period into ``dt`` (past the end: row r0 again); ``ix``
+    gets each row's env (first BLOCK) and agent (next BLOCK)."""
     for r in range(BLOCK):
         row = r0 + r if r0 + r < rows else r0
         b, i = row // na, row % na
+        ix[r], ix[BLOCK + r] = b, i
         y, c, prm = x[b, i], ctrl[b, i], params[b, i]
         for k in range(STATE_DIM):
             w[(_X + k) * BLOCK + r] = y[k]
@@ -308,14 +317,20 @@ def _pack(
             w[(_LJ + k) * BLOCK + r] = arm_t / prm[P_J + k]
             w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
             w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
-        # Disturbances at the stage times t + j·h/2, j = 0 .. 2·n_sub, for every substep.
-        n_t, stride = 2 * n_sub + 1, N_CHANNELS * BLOCK
-        for k in range(3):
-            channel_series(pb, ps, pt, b, i, k, t[b], 0.5 * h, n_t, 1.0, dt, k * BLOCK + r, stride)
-            inertia = prm[P_J + k] if att_torque else 1.0
-            channel_series(
-                ab, as_, at, b, i, k, t[b], 0.5 * h, n_t, inertia, dt, (3 + k) * BLOCK + r, stride
-            )
+    # Disturbances at the stage times t + j·h/2, j = 0 .. 2·n_sub, for every substep,
+    # the whole block at once.
+    n_t, stride, work = 2 * n_sub + 1, N_CHANNELS * BLOCK, w[_WORK * BLOCK :]
+    env, agent = ix[:BLOCK], ix[BLOCK:]
+    for k in range(3):
+        channel_series(pb, ps, pt, env, agent, k, t, 0.5 * h, n_t, dt, k * BLOCK, stride, work)
+        at_k = (3 + k) * BLOCK
+        channel_series(ab, as_, at, env, agent, k, t, 0.5 * h, n_t, dt, at_k, stride, work)
+        if att_torque:  # a torque disturbance as an angular acceleration: divided by J
+            for r in range(BLOCK):
+                inertia = params[env[r], agent[r], P_J + k]
+                if inertia != 1.0:
+                    for j in range(n_t):
+                        dt[at_k + j * stride + r] /= inertia
 
 
 @njit(cache=True, inline="always")
@@ -513,31 +528,38 @@ def _advance_block(
 
 @njit(cache=True, inline="always")
 def _unpack(
-    w, r0, rows, na, x, t, ctrl, params, h, n_sub, att_torque, pb, ps, pt, ab, as_, at,
-    u_real, lumped_pos, lumped_att, applied, peak, saturated,
+    w, dt, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied,
+    peak, saturated,
 ):  # fmt: skip
-    """Store block rows back and derive the period's outputs."""
+    """Store block rows back and derive the period's outputs.
+
+    The true disturbances come from the period's stage-time series in ``dt``:
+    δ at its end, d at the start of its last substep (what that substep used)."""
+    for r in range(BLOCK):  # constant trip count: vectorised
+        e = dynamics.thrust_direction(
+            w[(_X + 6) * BLOCK + r], w[(_X + 7) * BLOCK + r], w[(_X + 8) * BLOCK + r]
+        )
+        for k in range(3):
+            w[(_E + k) * BLOCK + r] = e[k]
+    stride = N_CHANNELS * BLOCK
+    end, last = 2 * n_sub * stride, (2 * n_sub - 2) * stride
     for r in range(min(BLOCK, rows - r0)):
-        row = r0 + r
-        b, i = row // na, row % na
+        b, i = ix[r], ix[BLOCK + r]
         y, c, prm = x[b, i], ctrl[b, i], params[b, i]
         for k in range(STATE_DIM):
             y[k] = w[(_X + k) * BLOCK + r]
         for k in range(CTRL_DIM):
             c[k] = w[(_C + k) * BLOCK + r]
         thrust = w[_THRUST * BLOCK + r]
-        t_end = t[b] + n_sub * h
-        e = dynamics.thrust_direction(y[6], y[7], y[8])
         mass_gap = thrust * (1.0 / prm[P_MASS] - 1.0 / prm[P_MASS_NOM])
         for k in range(3):
             tau = w[(_TAU + k) * BLOCK + r]
             u_real[b, i, k] = w[(_ACC + k) * BLOCK + r] / n_sub
-            lumped_pos[b, i, k] = channel_value(pb, ps, pt, b, i, k, t_end) + mass_gap * e[k]
+            e_k = w[(_E + k) * BLOCK + r]
+            lumped_pos[b, i, k] = dt[end + k * BLOCK + r] + mass_gap * e_k
             arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
             arm_n = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
-            d = channel_value(ab, as_, at, b, i, k, t_end - h)
-            if att_torque:
-                d = d / prm[P_J + k]
+            d = dt[last + (3 + k) * BLOCK + r]
             # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration)
             lumped_att[b, i, k] = (arm_t / prm[P_J + k] - arm_n / prm[P_J_NOM + k]) * tau + d
             applied[b, i, 1 + k] = tau
@@ -551,14 +573,17 @@ def _unpack(
 # instead of two), which shortens the row loop; no reassociation, and inf/NaN
 # keep their meaning (the crash check relies on NaN reaching the state).
 @njit(cache=True, error_model="numpy", fastmath={"contract"})
-def _step_block(
-    r0, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_,
-    at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
+def _step_blocks(
+    first, last, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt,
+    ab, as_, at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
 ):  # fmt: skip
-    """One control period of block rows ``r0 .. r0 + BLOCK`` (every env's time unchanged).
+    """One control period of the blocks ``first .. last − 1`` (rows ``BLOCK·first ..``;
+    every env's time unchanged).
 
     A function of its own, not inlined into the kernels: the block code is large,
-    and compiling it once keeps numba's parallel analysis away from it.
+    and compiling it once keeps numba's parallel analysis away from it. It takes
+    a run of blocks, not one, so that its work arrays are allocated and its
+    (long) argument list is passed once per run.
     """
     na = x.shape[1]
     rows = x.shape[0] * na
@@ -570,35 +595,38 @@ def _step_block(
     tau_max = (limits[2], limits[3], limits[4])
     w = np.empty(N_FIELDS * BLOCK)
     dt = np.empty((2 * n_sub + 1) * N_CHANNELS * BLOCK)
-    _pack(
-        w, dt, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque, pb, ps, pt,
-        ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
-    )  # fmt: skip
-    for s in range(n_sub):
-        # This substep's three stage times into w, so the block loop touches one
-        # array at constant offsets (no runtime alias checks in the way of SIMD).
-        w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
-            2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
-        ]
-        # Two copies of the row loop, each with the derivative source fixed at
-        # compile time: LLVM vectorises a loop by computing both sides of its
-        # branches, so one generic copy paid for Levant's pow on every row even
-        # with Levant off (the paper's default is "none").
-        if deriv == laws.DERIV_LEVANT:
-            _advance_block(
-                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, laws.DERIV_LEVANT,
-                lip, omega, use_obs, enforce, tau_max,
-            )  # fmt: skip
-        else:
-            no_pow = laws.DERIV_LINEAR if deriv == laws.DERIV_LINEAR else laws.DERIV_NONE
-            _advance_block(
-                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, no_pow,
-                lip, omega, use_obs, enforce, tau_max,
-            )  # fmt: skip
-    _unpack(
-        w, r0, rows, na, x, t, ctrl, params, h, n_sub, att_torque, pb, ps, pt, ab, as_, at,
-        u_real, lumped_pos, lumped_att, applied, peak, saturated,
-    )  # fmt: skip
+    ix = np.empty(2 * BLOCK, np.int64)  # each row's (env, agent): one division per row
+    for blk in range(first, last):
+        r0 = blk * BLOCK
+        _pack(
+            w, dt, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque, pb,
+            ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+        )  # fmt: skip
+        for s in range(n_sub):
+            # This substep's three stage times into w, so the block loop touches one
+            # array at constant offsets (no runtime alias checks in the way of SIMD).
+            w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
+                2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
+            ]
+            # Two copies of the row loop, each with the derivative source fixed at
+            # compile time: LLVM vectorises a loop by computing both sides of its
+            # branches, so one generic copy paid for Levant's pow on every row even
+            # with Levant off (the paper's default is "none").
+            if deriv == laws.DERIV_LEVANT:
+                _advance_block(
+                    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2,
+                    laws.DERIV_LEVANT, lip, omega, use_obs, enforce, tau_max,
+                )  # fmt: skip
+            else:
+                no_pow = laws.DERIV_LINEAR if deriv == laws.DERIV_LINEAR else laws.DERIV_NONE
+                _advance_block(
+                    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, no_pow,
+                    lip, omega, use_obs, enforce, tau_max,
+                )  # fmt: skip
+        _unpack(
+            w, dt, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied,
+            peak, saturated,
+        )  # fmt: skip
 
 
 def _kernel(
@@ -606,11 +634,13 @@ def _kernel(
     gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
 ):  # fmt: skip
     nb, na = x.shape[0], x.shape[1]
-    for blk in prange((nb * na + BLOCK - 1) // BLOCK):
-        _step_block(
-            blk * BLOCK, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque,
-            pb, ps, pt, ab, as_, at, gains, limits, u_real, lumped_pos, lumped_att, applied,
-            peak, saturated,
+    n_blocks = (nb * na + BLOCK - 1) // BLOCK
+    n_runs = min(n_blocks, RUNS)
+    for c in prange(n_runs):
+        _step_blocks(
+            c * n_blocks // n_runs, (c + 1) * n_blocks // n_runs, x, t, ctrl, cmd, mode, params,
+            g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at, gains, limits, u_real,
+            lumped_pos, lumped_att, applied, peak, saturated,
         )  # fmt: skip
     for b in range(nb):
         t[b] += n_sub * h
@@ -649,7 +679,7 @@ def kernel_args(
     """The step kernel's arguments for one control period, in its order (see :func:`step`).
 
     For :func:`step` and for inspecting the compiled code
-    (``benchmarks/inspect_kernel.py``); ``_step_block`` takes a block's first
+    (``benchmarks/inspect_kernel.py``); ``_step_blocks`` takes a run of blocks
     row and then these.
     """
     tc = scenario.time
