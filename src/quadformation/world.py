@@ -679,8 +679,8 @@ def kernel_args(
     """The step kernel's arguments for one control period, in its order (see :func:`step`).
 
     For :func:`step` and for inspecting the compiled code
-    (``benchmarks/inspect_kernel.py``); ``_step_blocks`` takes a run of blocks
-    row and then these.
+    (``benchmarks/inspect_kernel.py``); ``_step_blocks`` takes a run's first and
+    last (exclusive) block and then these.
     """
     tc = scenario.time
     if gains is None:
