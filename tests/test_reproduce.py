@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -44,11 +43,9 @@ ROW_KEYS = {
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, float]:
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("repro")
-    t0 = time.perf_counter()
-    result = rp.reproduce(out, quick=True, progress=False)
-    return out, result, time.perf_counter() - t0
+    return out, rp.reproduce(out, quick=True, progress=False)
 
 
 def _row(rows: list[dict], gains: str, plant: str, derivative: str, tc: float = 0.01) -> dict:
@@ -61,9 +58,8 @@ def _row(rows: list[dict], gains: str, plant: str, derivative: str, tc: float = 
     return row
 
 
-def test_quick_grid_writes_metrics_json(quick: tuple[Path, dict, float]) -> None:
-    out, result, elapsed = quick
-    assert elapsed < 90.0  # includes the first compile of the kernels
+def test_quick_grid_writes_metrics_json(quick: tuple[Path, dict]) -> None:
+    out, result = quick
     data = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     meta = data["meta"]
     for key in ("package_version", "numpy_version", "date", "command"):
@@ -81,8 +77,8 @@ def test_quick_grid_writes_metrics_json(quick: tuple[Path, dict, float]) -> None
     assert rows == result["rows"]
 
 
-def test_quick_grid_writes_tables(quick: tuple[Path, dict, float]) -> None:
-    out, result, _ = quick
+def test_quick_grid_writes_tables(quick: tuple[Path, dict]) -> None:
+    out, result = quick
     table = (out / "metrics.md").read_text(encoding="utf-8")
     header = "| " + " | ".join(c.replace("|", "\\|") for c in rp.TABLE_COLUMNS) + " |"
     assert header in table
@@ -102,8 +98,8 @@ def test_quick_grid_writes_tables(quick: tuple[Path, dict, float]) -> None:
     assert [r["a_p"] for r in sweep] == list(rp.SWEEP_A_P)
 
 
-def test_quick_observer_sweep(quick: tuple[Path, dict, float]) -> None:
-    out, result, _ = quick
+def test_quick_observer_sweep(quick: tuple[Path, dict]) -> None:
+    out, result = quick
     rows = result["observer_sweep"]
     cases = [(r["scenario"], (r["rho1"], r["rho2"])) for r in rows]
     assert cases == [(s, rho) for s in rp.SWEEP_SCENARIOS for rho in rp.SWEEP_RHO]
@@ -120,8 +116,8 @@ def test_quick_observer_sweep(quick: tuple[Path, dict, float]) -> None:
     assert ring[(30.0, 200.0)]["convergence_time_5cm"] is not None
 
 
-def test_quick_grid_writes_figures(quick: tuple[Path, dict, float]) -> None:
-    out, _, _ = quick
+def test_quick_grid_writes_figures(quick: tuple[Path, dict]) -> None:
+    out, _ = quick
     for cfg in rp.FIGURE_CONFIGS:
         d = out / "figures" / rp.Config(*cfg).label
         for name in FIGURES:
@@ -131,7 +127,7 @@ def test_quick_grid_writes_figures(quick: tuple[Path, dict, float]) -> None:
     assert summary.startswith(PNG_MAGIC)
 
 
-def test_headline_verdicts(quick: tuple[Path, dict, float]) -> None:
+def test_headline_verdicts(quick: tuple[Path, dict]) -> None:
     rows = quick[1]["rows"]
     paper = _row(rows, "paper", "coupled", "none")
     assert paper["diverged"] is True

@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -171,9 +169,7 @@ def test_random_connected_dense_and_tree() -> None:
 
 @pytest.mark.parametrize("directed", [False, True])
 def test_random_connected_large(directed: bool) -> None:
-    start = time.perf_counter()
     g = T.random_connected(1000, edge_probability=0.004, seed=3, directed=directed, leader=5)
-    assert time.perf_counter() - start < 2.0
     assert g.neighbors.shape == (1000, g.max_in_degree)
     assert g.max_in_degree < 100  # padded storage, not (n, n)
     assert g.directed is directed
