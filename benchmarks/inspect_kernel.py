@@ -3,12 +3,14 @@
     python benchmarks/inspect_kernel.py [--scenario paper]
 
 numba cannot show the code of a function it loaded from its cache, so this
-compiles a fresh, uncached copy of ``world._step_blocks`` with the shipped
-options (about a minute) and counts, in its LLVM IR, the packed-double
-operations (``<N x double>``: the row loop was vectorised to N lanes) and the
-calls to math functions, packed and scalar. A scalar ``llvm.pow.f64`` call
-site inside a vectorised loop is the C library's pow run lane by lane. Prints
-the counts and writes nothing; docs/performance.md quotes them.
+compiles a fresh, uncached copy of ``world._step_blocks`` (its build for the
+scenario's derivative source: with or without Levant's differentiator) with
+the shipped options (a few minutes) and counts, in its LLVM IR, the
+packed-double operations (``<N x double>``: the row loop was vectorised to N
+lanes) and the calls to math functions, packed and scalar. A scalar
+``llvm.pow.f64`` call site inside a vectorised loop is the C library's pow
+run lane by lane. Prints the counts and writes nothing; docs/performance.md
+quotes them.
 """
 
 from __future__ import annotations
@@ -43,8 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     command = core.actions.to_physical(np.zeros((1, core.n_agents, core.actions.dim)))
     kargs = world.kernel_args(state, core.scenario, command, core.mode, core._gains, core._limits)
     skip = ("cache", "nopython")  # njit implies nopython and would warn
-    options = {k: v for k, v in world._step_blocks.targetoptions.items() if k not in skip}
-    fresh = njit(**options)(world._step_blocks.py_func)
+    blocks = world.block_kernel(kargs[17])  # the copy for the scenario's derivative source
+    options = {k: v for k, v in blocks.targetoptions.items() if k not in skip}
+    fresh = njit(**options)(blocks.py_func)
     t0 = time.perf_counter()
     fresh(0, 1, *kargs)
     compile_s = time.perf_counter() - t0

@@ -140,11 +140,18 @@ def _row(state: world.WorldState, k: int) -> world.WorldState:
 
 
 @pytest.mark.parametrize(
-    ("mode", "batch"),
-    [("acceleration", 5), ("thrust_torque", 5), ("acceleration", world.PARALLEL_BATCH)],
+    ("mode", "batch", "derivative"),
+    [
+        ("acceleration", 5, "none"),
+        ("thrust_torque", 5, "none"),
+        ("acceleration", world.PARALLEL_BATCH, "none"),
+        # "none" and "linear" share a compiled copy of the kernel, Levant has its own
+        ("acceleration", 5, "linear"),
+        ("acceleration", world.PARALLEL_BATCH, "levant"),
+    ],
 )
-def test_batch_of_one_equals_row_of_batch(mode: str, batch: int) -> None:
-    sc = load_scenario("randomized_params")
+def test_batch_of_one_equals_row_of_batch(mode: str, batch: int, derivative: str) -> None:
+    sc = load_scenario("randomized_params", controller={"derivative": derivative})
     rng = np.random.default_rng(3)
     big = world.reset(sc, world.generators(3, batch))
     big.x[..., 3:12] += rng.normal(0.0, 0.1, size=big.x[..., 3:12].shape)

@@ -9,6 +9,7 @@ import pytest
 
 from quadformation import load_scenario, world
 from quadformation._types import P_J, P_MASS
+from quadformation.control import laws
 
 ARRAYS = ("x", "t", "ctrl", "params", "u_real", "lumped_position", "lumped_attitude", "applied")
 CHANNEL = ("constant", "bias", "sinusoids", "steps", "gust_state")
@@ -239,3 +240,20 @@ def test_lumped_position_is_disturbance_plus_mass_gap() -> None:
     np.testing.assert_allclose(s.lumped_position[0], np.tile(expected, (3, 1)), atol=1e-12)
     # the plant sees the same: v̇ = T/m·n̂ − g + δ = u(m°) + lumped δ, with u(m°) = 0 here
     np.testing.assert_allclose(s.x[0, :, 3:6], np.tile(expected * s.t[0], (3, 1)), atol=1e-12)
+
+
+def test_levant_has_its_own_compiled_kernel() -> None:
+    gains = load_scenario("paper").gains.attitude_array()
+    kernels = {}
+    for name, code in laws.DERIVATIVE_SOURCES.items():
+        g = gains.copy()
+        g[6] = code
+        kernels[name] = (world.step_kernel(g, threaded=False), world.step_kernel(g, True))
+        # whether it runs Levant is a compile-time constant of the block code's copy
+        levant = world.block_kernel(g).py_func.__globals__["_LEVANT"]
+        assert levant is (code == laws.DERIV_LEVANT)
+    assert kernels["none"] == kernels["linear"]
+    assert len({*kernels["none"], *kernels["levant"]}) == 4
+    gains[6] = 7.0
+    with pytest.raises(ValueError, match=r"gains\[6\] \(derivative source code\) is 7\.0; exp"):
+        world.step_kernel(gains, threaded=False)

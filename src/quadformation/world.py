@@ -569,10 +569,11 @@ def _unpack(
         saturated[b, i] = w[_SAT * BLOCK + r] > 0.0
 
 
-# fastmath={"contract"} only: LLVM may fuse a·b + c into one FMA (one rounding
-# instead of two), which shortens the row loop; no reassociation, and inf/NaN
-# keep their meaning (the crash check relies on NaN reaching the state).
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+# Whether this copy of _step_blocks runs Levant's differentiator: a compile-time
+# constant, replaced in each copy's globals (see _BLOCKS).
+_LEVANT = False
+
+
 def _step_blocks(
     first, last, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt,
     ab, as_, at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
@@ -583,12 +584,17 @@ def _step_blocks(
     A function of its own, not inlined into the kernels: the block code is large,
     and compiling it once keeps numba's parallel analysis away from it. It takes
     a run of blocks, not one, so that its work arrays are allocated and its
-    (long) argument list is passed once per run.
+    (long) argument list is passed once per run. Compiled in two copies
+    (``_BLOCKS``): one for Levant's differentiator, one for the other sources.
     """
     na = x.shape[1]
     rows = x.shape[0] * na
     a_p, a_d, beta1, beta2 = gains[0], gains[1], gains[2], gains[3]
-    rho1, rho2, deriv = gains[4], gains[5], int(gains[6])
+    rho1, rho2 = gains[4], gains[5]
+    if _LEVANT:
+        deriv = laws.DERIV_LEVANT
+    else:  # the linear differentiator has no power: both sides of the choice cost little
+        deriv = laws.DERIV_LINEAR if int(gains[6]) == laws.DERIV_LINEAR else laws.DERIV_NONE
     lip, omega, psi_d, use_obs = gains[7], gains[8], gains[9], gains[10] > 0.5
     tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
@@ -608,21 +614,13 @@ def _step_blocks(
             w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
                 2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
             ]
-            # Two copies of the row loop, each with the derivative source fixed at
-            # compile time: LLVM vectorises a loop by computing both sides of its
-            # branches, so one generic copy paid for Levant's pow on every row even
-            # with Levant off (the paper's default is "none").
-            if deriv == laws.DERIV_LEVANT:
-                _advance_block(
-                    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2,
-                    laws.DERIV_LEVANT, lip, omega, use_obs, enforce, tau_max,
-                )  # fmt: skip
-            else:
-                no_pow = laws.DERIV_LINEAR if deriv == laws.DERIV_LINEAR else laws.DERIV_NONE
-                _advance_block(
-                    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, no_pow,
-                    lip, omega, use_obs, enforce, tau_max,
-                )  # fmt: skip
+            # Levant or not is fixed at compile time: LLVM vectorises a loop by
+            # computing both sides of its branches, so a runtime choice paid for
+            # Levant's three powers on every row whatever the source.
+            _advance_block(
+                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip,
+                omega, use_obs, enforce, tau_max,
+            )  # fmt: skip
         _unpack(
             w, dt, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied,
             peak, saturated,
@@ -646,26 +644,70 @@ def _kernel(
         t[b] += n_sub * h
 
 
-def _renamed(fn: types.FunctionType, name: str) -> types.FunctionType:
-    """The same function under another name.
+def _specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.FunctionType:
+    """The same function under another name, with some module globals replaced.
 
-    numba names a cache file after a function's qualified name and first line,
-    not its compile flags: two dispatchers of one function would share (and
-    overwrite) one cache entry, so the serial build could load as the threaded
-    one and the reverse.
+    numba freezes a global's value when it compiles, so a replaced global is a
+    compile-time constant of the copy. The name matters too: numba names a cache
+    file after a function's qualified name and first line, not its compile flags
+    or globals, so two dispatchers of one function would share (and overwrite)
+    one cache entry, and the serial build could load as the threaded one.
     """
-    copy = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    scope = {**fn.__globals__, **constants}
+    copy = types.FunctionType(fn.__code__, scope, name, fn.__defaults__, fn.__closure__)
     copy.__qualname__ = name
     return copy
 
 
+# fastmath={"contract"} only: LLVM may fuse a·b + c into one FMA (one rounding
+# instead of two), which shortens the row loop; no reassociation, and inf/NaN
+# keep their meaning (the crash check relies on NaN reaching the state).
 # error_model="numpy": a float division by zero gives inf/NaN (the crash check
 # reports it) instead of raising, which also keeps the block loop free of
 # exception branches so it can vectorise.
-_kernel_serial = njit(cache=True, error_model="numpy")(_kernel)
-_kernel_parallel = njit(cache=True, parallel=True, error_model="numpy")(
-    _renamed(_kernel, "_kernel_parallel")
-)
+# Two copies of the block code, with and without Levant's differentiator, and of
+# each kernel per copy and threading. numba compiles each on its first call, so a
+# process that never uses Levant (the default source is "none") compiles one row
+# loop, not two.
+_BLOCKS = {
+    levant: njit(cache=True, error_model="numpy", fastmath={"contract"})(
+        _specialised(_step_blocks, f"_step_blocks_{name}", _LEVANT=levant)
+    )
+    for levant, name in ((False, "none_linear"), (True, "levant"))
+}
+_KERNELS = {
+    (levant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
+        _specialised(
+            _kernel,
+            f"_kernel_{name}_{'parallel' if threaded else 'serial'}",
+            _step_blocks=_BLOCKS[levant],
+        )
+    )
+    for levant, name in ((False, "none_linear"), (True, "levant"))
+    for threaded in (False, True)
+}
+
+
+def _uses_levant(gains: FloatArray) -> bool:
+    code = float(gains[6])
+    if code not in laws.DERIVATIVE_SOURCES.values():
+        raise ValueError(
+            f"gains[6] (derivative source code) is {code!r}; expected one of "
+            f"{sorted(laws.DERIVATIVE_SOURCES.values())} ({laws.DERIVATIVE_SOURCES})"
+        )
+    return code == laws.DERIV_LEVANT
+
+
+def step_kernel(gains: FloatArray, threaded: bool) -> Any:
+    """The compiled kernel for packed attitude gains ``gains`` (the copy for their
+    derivative source), serial or threaded; it takes :func:`kernel_args`."""
+    return _KERNELS[_uses_levant(gains), threaded]
+
+
+def block_kernel(gains: FloatArray) -> Any:
+    """The compiled block code ``_step_blocks`` for ``gains``' derivative source;
+    it takes a run's first and last block, then :func:`kernel_args`."""
+    return _BLOCKS[_uses_levant(gains)]
 
 
 def kernel_args(
@@ -679,8 +721,8 @@ def kernel_args(
     """The step kernel's arguments for one control period, in its order (see :func:`step`).
 
     For :func:`step` and for inspecting the compiled code
-    (``benchmarks/inspect_kernel.py``); ``_step_blocks`` takes a run's first and
-    last (exclusive) block and then these.
+    (``benchmarks/inspect_kernel.py``); :func:`block_kernel`'s ``_step_blocks``
+    takes a run's first and last (exclusive) block and then these.
     """
     tc = scenario.time
     if gains is None:
@@ -739,13 +781,14 @@ def step(
         rngs: one generator per env advancing the gust processes (needed only if
             the scenario has gusts).
     """
+    if gains is None:
+        gains = scenario.gains.attitude_array()
     args = kernel_args(state, scenario, command, mode, gains, limits)
     if rngs is not None:
         dt = scenario.time.control_period
         state.pos_dist.advance_gusts(dt, rngs)
         state.att_dist.advance_gusts(dt, rngs)
-    kernel = _kernel_parallel if state.batch >= PARALLEL_BATCH else _kernel_serial
-    kernel(*args)
+    step_kernel(gains, state.batch >= PARALLEL_BATCH)(*args)
     state.steps += 1
 
 
