@@ -557,11 +557,11 @@ def _unpack(
             u_real[b, i, k] = w[(_ACC + k) * BLOCK + r] / n_sub
             e_k = w[(_E + k) * BLOCK + r]
             lumped_pos[b, i, k] = dt[end + k * BLOCK + r] + mass_gap * e_k
-            arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
-            arm_n = prm[P_MOMENT_NOM] if k == 2 else prm[P_ARM_NOM]
             d = dt[last + (3 + k) * BLOCK + r]
-            # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration)
-            lumped_att[b, i, k] = (arm_t / prm[P_J + k] - arm_n / prm[P_J_NOM + k]) * tau + d
+            # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration; the ratios
+            # as _pack computed them)
+            lj_gap = w[(_LJ + k) * BLOCK + r] - w[(_LJ_NOM + k) * BLOCK + r]
+            lumped_att[b, i, k] = lj_gap * tau + d
             applied[b, i, 1 + k] = tau
         applied[b, i, 0] = thrust
         peak[b, i, 0] = w[_PEAK_T * BLOCK + r]
