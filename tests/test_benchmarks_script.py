@@ -85,11 +85,17 @@ def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
     assert res["machine"]["versions"]["vmas"] is None
 
 
-def test_peers_option() -> None:
+def _load_script():
+    """benchmarks/run.py as a module, without running it."""
     spec = importlib.util.spec_from_file_location("bench_run", SCRIPT)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_peers_option() -> None:
+    mod = _load_script()
     assert mod.select_peers("none") == {"mpe": "left out (--peers)", "vmas": "left out (--peers)"}
     with pytest.raises(SystemExit, match="unknown peer"):
         mod.select_peers("mpe,gym")
@@ -97,10 +103,7 @@ def test_peers_option() -> None:
 
 def test_an_mpe2_without_simple_spread_v3_is_reported(tmp_path: Path, monkeypatch) -> None:
     """mpe2 1.2 replaced simple_spread_v3 by v4: the peer is skipped with the reason."""
-    spec = importlib.util.spec_from_file_location("bench_run", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _load_script()
     (tmp_path / "mpe2").mkdir()
     (tmp_path / "mpe2" / "__init__.py").write_text("")
     (tmp_path / "mpe2" / "simple_spread_v4.py").write_text("")
