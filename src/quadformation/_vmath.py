@@ -34,6 +34,18 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+# How every scalar helper of the physics kernel is compiled (here, in dynamics,
+# control.laws and disturbances): once per signature, and inlined by LLVM
+# (``forceinline``: the "alwaysinline" attribute), so the kernel's row loop is
+# still straight-line code that LLVM can vectorise. numba's own inlining
+# (``inline="always"``) typed each helper's body again at every call site, and the
+# kernel has about a hundred: its first compile took about 100 s, against about
+# 10 s this way. ``fastmath={"contract"}`` as in the kernel's block code: LLVM may
+# fuse a·b + c into one FMA (one rounding instead of two), which it does for the
+# helpers' other callers too (the expert policy, the open-loop integrator).
+inlined = njit(cache=True, forceinline=True, fastmath={"contract"})
+
+
 # π/2 in three parts for Cody-Waite reduction: HI and MID hold 31 and 32
 # significant bits, so k·HI and k·MID are exact for |k| < 2^20, and the three sum
 # to π/2 within 1e-37 (tests/test_vmath.py checks both against a 70-digit π).
@@ -48,7 +60,7 @@ _SIN = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(8, 0, -1))  
 _COS = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(8, 0, -1))  # r^16 … r^2
 
 
-@njit(cache=True, inline="always")
+@inlined
 def _horner(coeffs: tuple[float, ...], z: float) -> float:
     acc = 0.0
     for c in coeffs:
@@ -56,7 +68,7 @@ def _horner(coeffs: tuple[float, ...], z: float) -> float:
     return acc
 
 
-@njit(cache=True, inline="always")
+@inlined
 def sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)`` with one shared range reduction."""
     # np.floor, not math.floor: numba's math.floor returns an int, and the round
@@ -79,7 +91,7 @@ def sincos(x: float) -> tuple[float, float]:
     return sn, cs
 
 
-@njit(cache=True, inline="always")
+@inlined
 def sin(x: float) -> float:
     """sin x (see :func:`sincos`)."""
     return sincos(x)[0]
@@ -141,7 +153,7 @@ _LOG = tuple(2.0 / (2 * k + 3) for k in range(12))  # z^0 … z^11
 _EXP = tuple(1.0 / math.factorial(n) for n in range(15))  # r^0 … r^14
 
 
-@njit(cache=True, inline="always")
+@inlined
 def _log_positive(x: float) -> tuple[float, float]:
     """ln x = e·LN2_HI + rest for finite x > 0 (denormals included); returns ``(e, rest)``.
 
@@ -170,7 +182,7 @@ def _log_positive(x: float) -> tuple[float, float]:
     return e, fma(e, LN2_LO, fma(s * z, tail, 2.0 * s))
 
 
-@njit(cache=True, inline="always")
+@inlined
 def _exp(y: float, y_lo: float) -> float:
     """e^(y + y_lo) for finite y, |y_lo| <= 1e-15·|y| (0 below about −745, inf above 709.8)."""
     y = min(1400.0, max(-1400.0, y))  # beyond both the result is 0 or inf anyway
@@ -191,7 +203,7 @@ def _exp(y: float, y_lo: float) -> float:
     return p * _from_bits((int(k1) + 1023) << 52) * _from_bits((int(k2) + 1023) << 52)
 
 
-@njit(cache=True, inline="always")
+@inlined
 def pow(x: float, a: float) -> float:
     """``x**a`` for x >= 0 and finite a > 0 (0 at x = 0, inf at inf, NaN at NaN).
 

@@ -253,7 +253,7 @@ class ChannelArrays:
         self.refresh_bias()
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def channel_value(
     bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, b: int, i: int, k: int, t: float
 ) -> float:
@@ -269,7 +269,7 @@ def channel_value(
     return v
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def channel_series(
     bias: FloatArray,
     sinusoids: FloatArray,

@@ -43,7 +43,7 @@ SEMI_IMPLICIT_EULER = 1
 INTEGRATORS = {"rk4": RK4, "semi_implicit_euler": SEMI_IMPLICIT_EULER}
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Unit thrust axis in the world frame for Euler angles (φ, θ, ψ), from (2)."""
     sf, cf = vm.sincos(phi)
@@ -52,7 +52,7 @@ def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float
     return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def derivative(y: State, axis: Vec3, a: float, wu: Vec3, d: Dist, g: float) -> State:
     """``ẏ`` of one agent: (2) and (3).
 
@@ -77,7 +77,7 @@ def derivative(y: State, axis: Vec3, a: float, wu: Vec3, d: Dist, g: float) -> S
     )
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def _axpy(y: State, c: float, k: State) -> State:
     """``y + c·k``, elementwise over the 12 state scalars."""
     return (
@@ -96,12 +96,12 @@ def _axpy(y: State, c: float, k: State) -> State:
     )
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float) -> State:
     return derivative(y, thrust_direction(y[6], y[7], y[8]), a, wu, d, g)
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def substep(
     y: State,
     axis: Vec3,

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from .. import _vmath as vm
 
 # Derivative sources for the desired attitude's feed-forward in (32).
@@ -23,7 +21,7 @@ DERIV_LINEAR = 2
 DERIVATIVE_SOURCES = {"none": DERIV_NONE, "levant": DERIV_LEVANT, "linear": DERIV_LINEAR}
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def _with_sign_of(x: float, magnitude: float) -> float:
     """``sign(x)·magnitude`` (0 at x = 0)."""
     if x > 0.0:
@@ -33,19 +31,19 @@ def _with_sign_of(x: float, magnitude: float) -> float:
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def sig(x: float, alpha: float) -> float:
     """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0), for α > 0 (the power is ``_vmath.pow``)."""
     return _with_sign_of(x, vm.pow(abs(x), alpha))
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def sig_half(x: float) -> float:
     """sig^{1/2}(x) through the square root (exact rounding, and cheaper than a power)."""
     return _with_sign_of(x, math.sqrt(abs(x)))
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     if x > 0.0:
@@ -55,7 +53,7 @@ def sign(x: float) -> float:
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def observer_step(
     xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float
 ) -> tuple[float, float]:
@@ -78,7 +76,7 @@ def observer_step(
 MIN_VERTICAL_FRACTION = 0.25
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def thrust_and_attitude(
     u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float, tilt_max: float
 ) -> tuple[float, float, float]:
@@ -112,7 +110,7 @@ def thrust_and_attitude(
     return mass_nom * norm, math.asin(ratio), math.atan2(u_p * c + u_q * s, w)
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def attitude_law(
     ang_d: float,
     rate_d: float,
@@ -133,7 +131,7 @@ def attitude_law(
     return acc_d + a_p * sig(ang_d - ang, beta1) + a_d * sig(rate_d - rate, beta2) - dhat
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def levant_step(
     z0: float, z1: float, z2: float, f: float, lipschitz: float, h: float
 ) -> tuple[float, float, float]:
@@ -154,7 +152,7 @@ def levant_step(
     return z0 + h * v0, z1 + h * v1, z2 + h * v2
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def linear_step(
     z0: float, z1: float, z2: float, f: float, omega: float, h: float
 ) -> tuple[float, float, float]:
@@ -172,7 +170,7 @@ def linear_step(
     )
 
 
-@njit(cache=True, inline="always")
+@vm.inlined
 def differentiate(
     z0: float, z1: float, z2: float, f: float, source: int, lipschitz: float, omega: float, h: float
 ) -> tuple[float, float, float]:
