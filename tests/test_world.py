@@ -242,18 +242,25 @@ def test_lumped_position_is_disturbance_plus_mass_gap() -> None:
     np.testing.assert_allclose(s.x[0, :, 3:6], np.tile(expected * s.t[0], (3, 1)), atol=1e-12)
 
 
-def test_levant_has_its_own_compiled_kernel() -> None:
+def test_each_mode_and_levant_have_their_own_compiled_kernel() -> None:
     gains = load_scenario("paper").gains.attitude_array()
     kernels = {}
-    for name, code in laws.DERIVATIVE_SOURCES.items():
-        g = gains.copy()
-        g[6] = code
-        kernels[name] = (world.step_kernel(g, threaded=False), world.step_kernel(g, True))
-        # whether it runs Levant is a compile-time constant of the block code's copy
-        levant = world.block_kernel(g).py_func.__globals__["_LEVANT"]
-        assert levant is (code == laws.DERIV_LEVANT)
-    assert kernels["none"] == kernels["linear"]
-    assert len({*kernels["none"], *kernels["levant"]}) == 4
+    for mode in world.MODES:
+        for name, code in laws.DERIVATIVE_SOURCES.items():
+            g = gains.copy()
+            g[6] = code
+            kernels[mode, name] = tuple(world.step_kernel(mode, g, th) for th in (False, True))
+            # the mode and whether it runs Levant are compile-time constants of the copy
+            scope = world.block_kernel(mode, g).py_func.__globals__
+            assert scope["_MODE"] == world.MODES[mode]
+            assert scope["_LEVANT"] is (mode == "acceleration" and code == laws.DERIV_LEVANT)
+    assert kernels["acceleration", "none"] == kernels["acceleration", "linear"]
+    for mode in ("acceleration_ideal", "thrust_torque"):  # no differentiator runs
+        assert len({kernels[mode, name] for name in laws.DERIVATIVE_SOURCES}) == 1
+    # 4 copies (3 modes, Levant in acceleration mode), each serial and threaded
+    assert len({k for pair in kernels.values() for k in pair}) == 8
+    with pytest.raises(ValueError, match=r"mode='torque' is not one of \['acceleration'"):
+        world.step_kernel("torque", gains, False)
     gains[6] = 7.0
     with pytest.raises(ValueError, match=r"gains\[6\] \(derivative source code\) is 7\.0; exp"):
-        world.step_kernel(gains, threaded=False)
+        world.step_kernel("acceleration", gains, threaded=False)

@@ -569,13 +569,15 @@ def _unpack(
         saturated[b, i] = w[_SAT * BLOCK + r] > 0.0
 
 
-# Whether this copy of _step_blocks runs Levant's differentiator: a compile-time
-# constant, replaced in each copy's globals (see _BLOCKS).
+# The action mode of this copy of _step_blocks, and whether it runs Levant's
+# differentiator: compile-time constants, replaced in each copy's globals (see
+# _BLOCKS).
+_MODE = MODE_ACCEL
 _LEVANT = False
 
 
 def _step_blocks(
-    first, last, x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt,
+    first, last, x, t, ctrl, cmd, params, g, h, n_sub, integrator, att_torque, pb, ps, pt,
     ab, as_, at, gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
 ):  # fmt: skip
     """One control period of the blocks ``first .. last − 1`` (rows ``BLOCK·first ..``;
@@ -584,9 +586,11 @@ def _step_blocks(
     A function of its own, not inlined into the kernels: the block code is large,
     and compiling it once keeps numba's parallel analysis away from it. It takes
     a run of blocks, not one, so that its work arrays are allocated and its
-    (long) argument list is passed once per run. Compiled in two copies
-    (``_BLOCKS``): one for Levant's differentiator, one for the other sources.
+    (long) argument list is passed once per run. Compiled in one copy per action
+    mode, and in acceleration mode one for Levant's differentiator and one for the
+    other sources (``_BLOCKS``).
     """
+    mode = _MODE
     na = x.shape[1]
     rows = x.shape[0] * na
     a_p, a_d, beta1, beta2 = gains[0], gains[1], gains[2], gains[3]
@@ -614,9 +618,10 @@ def _step_blocks(
             w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
                 2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
             ]
-            # Levant or not is fixed at compile time: LLVM vectorises a loop by
-            # computing both sides of its branches, so a runtime choice paid for
-            # Levant's three powers on every row whatever the source.
+            # The mode and Levant or not are fixed at compile time: LLVM vectorises
+            # a loop by computing both sides of its branches, so a runtime choice
+            # paid for every mode's work, and for Levant's three powers, on every
+            # row.
             _advance_block(
                 w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip,
                 omega, use_obs, enforce, tau_max,
@@ -628,7 +633,7 @@ def _step_blocks(
 
 
 def _kernel(
-    x, t, ctrl, cmd, mode, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at,
+    x, t, ctrl, cmd, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at,
     gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
 ):  # fmt: skip
     nb, na = x.shape[0], x.shape[1]
@@ -636,8 +641,8 @@ def _kernel(
     n_runs = min(n_blocks, RUNS)
     for c in prange(n_runs):
         _step_blocks(
-            c * n_blocks // n_runs, (c + 1) * n_blocks // n_runs, x, t, ctrl, cmd, mode, params,
-            g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at, gains, limits, u_real,
+            c * n_blocks // n_runs, (c + 1) * n_blocks // n_runs, x, t, ctrl, cmd, params, g, h,
+            n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at, gains, limits, u_real,
             lumped_pos, lumped_att, applied, peak, saturated,
         )  # fmt: skip
     for b in range(nb):
@@ -665,60 +670,72 @@ def _specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.F
 # error_model="numpy": a float division by zero gives inf/NaN (the crash check
 # reports it) instead of raising, which also keeps the block loop free of
 # exception branches so it can vectorise.
-# Two copies of the block code, with and without Levant's differentiator, and of
-# each kernel per copy and threading. numba compiles each on its first call, so a
-# process that never uses Levant (the default source is "none") compiles one row
-# loop, not two.
+# One copy of the block code per variant: per action mode, and in acceleration
+# mode with and without Levant's differentiator (the only mode that runs one);
+# one kernel per copy and threading. numba compiles each on its first call, about
+# 10 s for a block copy, so a process compiles the row loops it uses: one, with the
+# defaults (acceleration, derivative source "none").
+_VARIANTS = {
+    "acceleration": (MODE_ACCEL, False),
+    "acceleration_levant": (MODE_ACCEL, True),
+    "acceleration_ideal": (MODE_ACCEL_IDEAL, False),
+    "thrust_torque": (MODE_THRUST_TORQUE, False),
+}
 _BLOCKS = {
-    levant: njit(cache=True, error_model="numpy", fastmath={"contract"})(
-        _specialised(_step_blocks, f"_step_blocks_{name}", _LEVANT=levant)
+    variant: njit(cache=True, error_model="numpy", fastmath={"contract"})(
+        _specialised(_step_blocks, f"_step_blocks_{variant}", _MODE=mode, _LEVANT=levant)
     )
-    for levant, name in ((False, "none_linear"), (True, "levant"))
+    for variant, (mode, levant) in _VARIANTS.items()
 }
 _KERNELS = {
-    (levant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
+    (variant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
         _specialised(
             _kernel,
-            f"_kernel_{name}_{'parallel' if threaded else 'serial'}",
-            _step_blocks=_BLOCKS[levant],
+            f"_kernel_{variant}_{'parallel' if threaded else 'serial'}",
+            _step_blocks=_BLOCKS[variant],
         )
     )
-    for levant, name in ((False, "none_linear"), (True, "levant"))
+    for variant in _VARIANTS
     for threaded in (False, True)
 }
 
 
-def _uses_levant(gains: FloatArray) -> bool:
+def _variant(mode: str, gains: FloatArray) -> str:
+    """The block code's copy for action mode ``mode`` and packed attitude gains."""
+    if mode not in MODES:
+        raise ValueError(f"mode={mode!r} is not one of {sorted(MODES)}")
     code = float(gains[6])
     if code not in laws.DERIVATIVE_SOURCES.values():
         raise ValueError(
             f"gains[6] (derivative source code) is {code!r}; expected one of "
             f"{sorted(laws.DERIVATIVE_SOURCES.values())} ({laws.DERIVATIVE_SOURCES})"
         )
-    return code == laws.DERIV_LEVANT
+    if mode == "acceleration" and code == laws.DERIV_LEVANT:
+        return "acceleration_levant"
+    return mode
 
 
-def step_kernel(gains: FloatArray, threaded: bool) -> Any:
-    """The compiled kernel for packed attitude gains ``gains`` (the copy for their
-    derivative source), serial or threaded; it takes :func:`kernel_args`."""
-    return _KERNELS[_uses_levant(gains), threaded]
+def step_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
+    """The compiled kernel for action mode ``mode`` and packed attitude gains
+    ``gains`` (the copy for both), serial or threaded; it takes :func:`kernel_args`."""
+    return _KERNELS[_variant(mode, gains), threaded]
 
 
-def block_kernel(gains: FloatArray) -> Any:
-    """The compiled block code ``_step_blocks`` for ``gains``' derivative source;
-    it takes a run's first and last block, then :func:`kernel_args`."""
-    return _BLOCKS[_uses_levant(gains)]
+def block_kernel(mode: str, gains: FloatArray) -> Any:
+    """The compiled block code ``_step_blocks`` for ``mode`` and ``gains``; it takes a
+    run's first and last block, then :func:`kernel_args`."""
+    return _BLOCKS[_variant(mode, gains)]
 
 
 def kernel_args(
     state: WorldState,
     scenario: Scenario,
     command: FloatArray,
-    mode: str = "acceleration",
     gains: FloatArray | None = None,
     limits: FloatArray | None = None,
 ) -> tuple[Any, ...]:
-    """The step kernel's arguments for one control period, in its order (see :func:`step`).
+    """The step kernel's arguments for one control period, in its order (see :func:`step`;
+    the action mode is not one: each mode has its copy, :func:`step_kernel`).
 
     For :func:`step` and for inspecting the compiled code
     (``benchmarks/inspect_kernel.py``); :func:`block_kernel`'s ``_step_blocks``
@@ -735,7 +752,6 @@ def kernel_args(
         state.t,
         state.ctrl,
         command,
-        MODES[mode],
         state.params,
         scenario.vehicle.gravity,
         tc.physics_step,
@@ -783,12 +799,13 @@ def step(
     """
     if gains is None:
         gains = scenario.gains.attitude_array()
-    args = kernel_args(state, scenario, command, mode, gains, limits)
+    kernel = step_kernel(mode, gains, state.batch >= PARALLEL_BATCH)
+    args = kernel_args(state, scenario, command, gains, limits)
     if rngs is not None:
         dt = scenario.time.control_period
         state.pos_dist.advance_gusts(dt, rngs)
         state.att_dist.advance_gusts(dt, rngs)
-    step_kernel(gains, state.batch >= PARALLEL_BATCH)(*args)
+    kernel(*args)
     state.steps += 1
 
 
