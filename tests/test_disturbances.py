@@ -67,14 +67,23 @@ def test_step_before_and_after() -> None:
 
 
 @njit
-def _series(bias, sinusoids, steps, env, agent, k, t, dt, n, start, stride):  # pragma: no cover
-    out = np.full(start + n * stride, -7.0)
-    work = np.full(5 * env.shape[0], np.nan)
-    D.channel_series(bias, sinusoids, steps, env, agent, k, t, dt, n, out, start, stride, work)
-    return out
+def _series(bias, sinusoids, steps, env, agent, t, dt, n_sub):  # pragma: no cover
+    """The kernel's use: start, then one call per substep; every call's 3 points."""
+    width = env.shape[0]
+    size = D.series_size(sinusoids) * 3 * width
+    w = np.full(size + 9 * width + 5, np.nan)  # the state, 3 points, an untouched tail
+    points = np.empty((n_sub, 3, 3, width))
+    D.series_start(bias, sinusoids, env, agent, t, dt, w, 0, width)
+    for s in range(n_sub):
+        D.series_points(sinusoids, steps, env, agent, t, dt, 2 * s, w, 0, size, 3 * width, width)
+        for m in range(3):
+            for k in range(3):
+                for r in range(width):
+                    points[s, m, k, r] = w[size + (3 * m + k) * width + r]
+    return points, w[size + 9 * width :]
 
 
-def test_channel_series_matches_channel_value_at_every_point() -> None:
+def test_series_matches_channel_value_at_every_point() -> None:
     """The kernel's stage-time series (rotation recurrence, a block of rows at once)
     against the direct sum, each row at its own env's time."""
     specs = [
@@ -85,16 +94,20 @@ def test_channel_series_matches_channel_value_at_every_point() -> None:
     ]
     arr = _compile(specs, batch=3, n=2)
     t = np.array([2.995, 2.9951, 3.001])  # each spans the step at 3.0055 s
-    dt, n = 0.0005, 41
+    dt, n_sub = 0.0005, 20
+    n = 2 * n_sub + 1
     env = np.array([1, 2, 2, 0, 1])  # rows in any order, one twice
     agent = np.array([1, 0, 1, 0, 1])
-    start, stride = 2, env.size + 1  # one untouched slot per point
+    points, tail = _series(arr.bias, arr.sinusoids, arr.steps, env, agent, t, dt, n_sub)
+    assert np.all(np.isnan(tail))  # nothing written past the 3 points
+    # a substep's last point is the next one's first: the state carries over exactly
+    np.testing.assert_array_equal(points[1:, 0], points[:-1, 2])
+    series = np.concatenate([points[:, :2].reshape(2 * n_sub, 3, -1), points[-1:, 2]])
     direct = np.stack([arr.value(t + j * dt) for j in range(n)], axis=-1)  # (B, n, 3, points)
     eps = np.finfo(float).eps
-    for k in range(3):
-        out = _series(arr.bias, arr.sinusoids, arr.steps, env, agent, k, t, dt, n, start, stride)
-        for r, (b, i) in enumerate(zip(env, agent, strict=True)):
-            got = out[start + r :: stride][:n]
+    for r, (b, i) in enumerate(zip(env, agent, strict=True)):
+        for k in range(3):
+            got = series[:, k, r]
             assert got[0] == direct[b, i, k, 0]  # the first point is channel_value's own
             # Both sides round: the recurrence ~2 ulps of the amplitude per point, the
             # direct sum its phase ω·t (ω times an ulp of t).
@@ -102,8 +115,6 @@ def test_channel_series_matches_channel_value_at_every_point() -> None:
             omega = np.abs(arr.sinusoids[b, i, :, 1, k]).max()
             tol = amp * (2 * n * eps + omega * np.spacing(t[b] + n * dt))
             np.testing.assert_allclose(got, direct[b, i, k], rtol=0, atol=tol)
-        written = [start + j * stride + r for j in range(n) for r in range(env.size)]
-        assert np.all(np.delete(out, written) == -7.0)
 
 
 def test_sinusoid_fixed_phase() -> None:

@@ -269,68 +269,125 @@ def channel_value(
     return v
 
 
+# A channel's series state for a block of rows (series_start, series_points): the
+# bias, then per sinusoid these 5 fields, each 3·width values (axis-major: axis k
+# of row r at k·width + r).
+SERIES_FIELDS = 5
+
+
 @vm.inlined
-def channel_series(
+def series_size(sinusoids: FloatArray) -> int:
+    """Fields of a channel's series state (each 3·width values) for its sinusoid array."""
+    return 1 + SERIES_FIELDS * sinusoids.shape[2]
+
+
+@vm.inlined
+def _sinusoid_fields(at: int, s: int, width: int) -> tuple[int, int, int, int, int]:
+    """Where sinusoid ``s``'s 5 fields start in a series state at ``at``, as unsigned
+    offsets: numba wraps a negative signed index around, and the check for it
+    (offsets known only at run time) keeps LLVM from vectorising the loops."""
+    n3 = np.uint64(3 * width)
+    f0 = np.uint64(at + (1 + SERIES_FIELDS * s) * 3 * width)
+    f1 = f0 + n3
+    f2 = f1 + n3
+    f3 = f2 + n3
+    return f0, f1, f2, f3, f3 + n3
+
+
+@vm.inlined
+def series_start(
     bias: FloatArray,
+    sinusoids: FloatArray,
+    env: np.ndarray,
+    agent: np.ndarray,
+    t: FloatArray,
+    dt: float,
+    w: FloatArray,
+    at: int,
+    width: int,
+) -> None:
+    """Start the series of :func:`channel_value` (3 axes) of agents ``(env[r], agent[r])``,
+    r < ``width``, at point 0, their env's ``t``, with points ``dt`` apart: the physics
+    kernel's RK4 stage times (dt = h/2) for a block of rows.
+
+    Writes the state into ``w[at + (3·f + k)·width + r]`` (:func:`series_size` fields
+    f): the bias, then per sinusoid its amplitude, the ``sincos`` of its phase at t
+    and the ``sincos`` of ω·dt. One ``sincos`` per sinusoid for the phase and one
+    for the step; :func:`series_points` rotates the pair by the angle-addition
+    formulas (4 products per point instead of a sine).
+    """
+    n3 = np.uint64(3 * width)  # unsigned offsets (see _sinusoid_fields)
+    for k in range(3):
+        for r in range(width):
+            w[np.uint64(at + k * width + r)] = bias[env[r], agent[r], k]
+    for s in range(sinusoids.shape[2]):
+        f0, f1, f2, f3, f4 = _sinusoid_fields(at, s, width)
+        for k in range(3):
+            for r in range(width):
+                b, i = env[r], agent[r]
+                omega = sinusoids[b, i, s, 1, k]
+                q = np.uint64(k * width + r)
+                w[f0 + q] = sinusoids[b, i, s, 0, k]
+                w[f1 + q] = omega * t[b] + sinusoids[b, i, s, 2, k]
+                w[f3 + q] = omega * dt
+        for q in range(n3):
+            sn, cs = vm.sincos(w[f1 + q])
+            sd, cd = vm.sincos(w[f3 + q])
+            w[f1 + q], w[f2 + q] = sn, cs
+            w[f3 + q], w[f4 + q] = sd, cd
+
+
+@vm.inlined
+def series_points(
     sinusoids: FloatArray,
     steps: FloatArray,
     env: np.ndarray,
     agent: np.ndarray,
-    k: int,
     t: FloatArray,
     dt: float,
-    n: int,
-    out: FloatArray,
-    start: int,
+    j: int,
+    w: FloatArray,
+    at: int,
+    out: int,
     stride: int,
-    work: FloatArray,
+    width: int,
 ) -> None:
-    """:func:`channel_value`, axis ``k``, of agents ``(env[r], agent[r])``,
-    r = 0 .. width − 1, at their env's ``t + j·dt``, j = 0 .. n − 1, into
-    ``out[start + j·stride + r]``: the physics kernel's stage times of one period
-    for a block of rows. ``work`` is scratch of at least ``5·width`` floats.
+    """Points j, j + 1, j + 2 (times ``t + j·dt``: an RK4 substep's start, middle and
+    end) of the series started by :func:`series_start` at ``w[at:]``, axis k of row
+    r at point j + m into ``w[out + m·stride + k·width + r]``. The state ends at
+    point j + 2, the next substep's first: the caller asks for j = 0, 2, 4, ...
 
-    Each sinusoid costs one ``sincos`` of its phase at ``t`` and one of ``ω·dt``;
-    later points rotate the pair by the angle-addition formulas (4 products per
-    point instead of a sine). The loops over points run across the rows, whose
-    recurrences are independent, so they vectorise instead of waiting on one
-    row's chain. Compiled with the same flags, point 0 equals
+    Each loop runs over the 3·width (axis, row) pairs, whose recurrences are
+    independent, so it vectorises. Compiled with the same flags, point 0 equals
     :func:`channel_value` exactly (the kernel's FMA contraction moves both at
-    rounding level); the rotation adds a few ulps of the amplitude per point
+    rounding level); each rotation adds a few ulps of the amplitude
     (``tests/test_disturbances.py``).
     """
-    width = env.shape[0]
-    amp, sn_at, cs_at, sd_at, cd_at = 0, width, 2 * width, 3 * width, 4 * width
-    for r in range(width):
-        b, i = env[r], agent[r]
-        for j in range(n):
-            out[start + j * stride + r] = bias[b, i, k]
+    n3 = np.uint64(3 * width)  # unsigned offsets (see _sinusoid_fields)
+    o0 = np.uint64(out)
+    o1 = o0 + np.uint64(stride)
+    o2 = o1 + np.uint64(stride)
+    a0 = np.uint64(at)
+    for q in range(n3):
+        bias = w[a0 + q]
+        w[o0 + q], w[o1 + q], w[o2 + q] = bias, bias, bias
     for s in range(sinusoids.shape[2]):
-        for r in range(width):
-            b, i = env[r], agent[r]
-            omega = sinusoids[b, i, s, 1, k]
-            work[amp + r] = sinusoids[b, i, s, 0, k]
-            work[sn_at + r] = omega * t[b] + sinusoids[b, i, s, 2, k]
-            work[sd_at + r] = omega * dt
-        for r in range(width):
-            sn, cs = vm.sincos(work[sn_at + r])
-            sd, cd = vm.sincos(work[sd_at + r])
-            work[sn_at + r], work[cs_at + r] = sn, cs
-            work[sd_at + r], work[cd_at + r] = sd, cd
-        for j in range(n):
-            at = start + j * stride
-            for r in range(width):
-                sn, cs = work[sn_at + r], work[cs_at + r]
-                sd, cd = work[sd_at + r], work[cd_at + r]
-                out[at + r] += work[amp + r] * sn
-                work[sn_at + r] = sn * cd + cs * sd
-                work[cs_at + r] = cs * cd - sn * sd
+        f0, f1, f2, f3, f4 = _sinusoid_fields(at, s, width)
+        for q in range(n3):
+            amp, sn, cs, sd, cd = w[f0 + q], w[f1 + q], w[f2 + q], w[f3 + q], w[f4 + q]
+            w[o0 + q] += amp * sn
+            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+            w[o1 + q] += amp * sn
+            sn, cs = sn * cd + cs * sd, cs * cd - sn * sd
+            w[o2 + q] += amp * sn
+            w[f1 + q], w[f2 + q] = sn, cs
     for s in range(steps.shape[2]):
-        for r in range(width):
-            b, i = env[r], agent[r]
-            for j in range(n):
-                if t[b] + j * dt >= steps[b, i, s, 0]:
-                    out[start + j * stride + r] += steps[b, i, s, 1 + k]
+        for k in range(3):
+            for r in range(width):
+                b, i = env[r], agent[r]
+                for m in range(3):
+                    if t[b] + (j + m) * dt >= steps[b, i, s, 0]:
+                        w[np.uint64(out + m * stride + k * width + r)] += steps[b, i, s, 1 + k]
 
 
 @njit(cache=True)

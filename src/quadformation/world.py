@@ -16,11 +16,11 @@ at the physics step. Three ways of applying a command (``MODES``):
 The step is one compiled kernel (numba) calling the single implementation of
 each equation in ``dynamics`` and ``control.laws``. It works on blocks of
 ``BLOCK`` agent rows held field-major: per control period a block is packed
-(command → thrust and Φ_d, the disturbances at every RK4 stage time), advanced
-substep by substep in a loop over its rows, and unpacked. The maths in that
-loop uses ``_vmath``'s polynomial sin/cos and powers instead of C library
-calls. A threaded build of the same kernel runs large batches as runs of
-consecutive blocks in parallel.
+(command → thrust and Φ_d, the disturbance series started), advanced substep
+by substep (the disturbances at the substep's RK4 stage times, then a loop
+over its rows), and unpacked. The maths in that loop uses ``_vmath``'s
+polynomial sin/cos and powers instead of C library calls. A threaded build of
+the same kernel runs large batches as runs of consecutive blocks in parallel.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from . import _vmath as vm
 from . import dynamics
 from ._types import (
     N_PARAMS,
@@ -49,7 +50,7 @@ from ._types import (
     FloatArray,
 )
 from .control import laws
-from .disturbances import ChannelArrays, channel_series
+from .disturbances import ChannelArrays, series_points, series_size, series_start
 from .scenario import Scenario
 
 MODE_ACCEL = 0
@@ -255,20 +256,27 @@ _A_NOM = _A_TRUE + 1  # T/m°
 _LJ = _A_NOM + 1  # true l/J (c/J for yaw), 3
 _JL_NOM = _LJ + 3  # nominal J°/l° (J°/c° for yaw), 3
 _LJ_NOM = _JL_NOM + 3  # nominal l°/J° (c°/J° for yaw), 3
-_DIST = _LJ_NOM + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
-_WORK = _DIST + 3 * N_CHANNELS  # scratch of disturbances.channel_series, 5
-_E = _WORK + 5  # thrust axis at the end of the period, 3
-N_FIELDS = _E + 3
+_J = _LJ_NOM + 3  # true J, 3 (a torque disturbance is divided by it)
+_DIST = _J + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
+_E = _DIST + 3 * N_CHANNELS  # thrust axis at the end of the period, 3
+N_FIELDS = _E + 3  # then the two channels' series states (disturbances.series_start)
+
+
+@vm.inlined
+def _series_at(ps: FloatArray) -> tuple[int, int]:
+    """Where in a block's work array the position and attitude series states start:
+    after the N_FIELDS fields, each series field 3·BLOCK values."""
+    return N_FIELDS * BLOCK, (N_FIELDS + 3 * series_size(ps)) * BLOCK
 
 
 @njit(cache=True, inline="always")
 def _pack(
-    w, dt, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque,
-    pb, ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+    w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d, tilt_max,
+    t_min, t_max, enforce,
 ):  # fmt: skip
-    """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` and their disturbances at every
-    RK4 stage time of the period into ``dt`` (past the end: row r0 again); ``ix``
-    gets each row's env (first BLOCK) and agent (next BLOCK)."""
+    """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` (past the end: row r0 again) and
+    start their disturbance series at the envs' ``t``; ``ix`` gets each row's env
+    (first BLOCK) and agent (next BLOCK)."""
     for r in range(BLOCK):
         row = r0 + r if r0 + r < rows else r0
         b, i = row // na, row % na
@@ -317,20 +325,30 @@ def _pack(
             w[(_LJ + k) * BLOCK + r] = arm_t / prm[P_J + k]
             w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
             w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
-    # Disturbances at the stage times t + j·h/2, j = 0 .. 2·n_sub, for every substep,
-    # the whole block at once.
-    n_t, stride, work = 2 * n_sub + 1, N_CHANNELS * BLOCK, w[_WORK * BLOCK :]
+            w[(_J + k) * BLOCK + r] = prm[P_J + k]
+    # The disturbances' series, points at the stage times t + j·h/2 (_disturb).
     env, agent = ix[:BLOCK], ix[BLOCK:]
-    for k in range(3):
-        channel_series(pb, ps, pt, env, agent, k, t, 0.5 * h, n_t, dt, k * BLOCK, stride, work)
-        at_k = (3 + k) * BLOCK
-        channel_series(ab, as_, at, env, agent, k, t, 0.5 * h, n_t, dt, at_k, stride, work)
-        if att_torque:  # a torque disturbance as an angular acceleration: divided by J
-            for r in range(BLOCK):
-                inertia = params[env[r], agent[r], P_J + k]
-                if inertia != 1.0:
-                    for j in range(n_t):
-                        dt[at_k + j * stride + r] /= inertia
+    at_p, at_a = _series_at(ps)
+    series_start(pb, ps, env, agent, t, 0.5 * h, w, at_p, BLOCK)
+    series_start(ab, as_, env, agent, t, 0.5 * h, w, at_a, BLOCK)
+
+
+@njit(cache=True, inline="always")
+def _disturb(w, ix, s, t, h, att_torque, ps, pt, as_, at):
+    """Substep ``s``'s disturbances into the ``_DIST`` fields: both channels at its
+    three RK4 stage times t + j·h/2, j = 2s .. 2s + 2 (series points, continuing the
+    previous substep's)."""
+    env, agent = ix[:BLOCK], ix[BLOCK:]
+    stride, j = N_CHANNELS * BLOCK, 2 * s
+    at_p, at_a = _series_at(ps)
+    series_points(ps, pt, env, agent, t, 0.5 * h, j, w, at_p, _DIST * BLOCK, stride, BLOCK)
+    series_points(as_, at, env, agent, t, 0.5 * h, j, w, at_a, (_DIST + 3) * BLOCK, stride, BLOCK)
+    if att_torque:  # a torque disturbance as an angular acceleration: divided by J
+        for m in range(3):
+            for k in range(3):
+                d = (_DIST + 3 + k) * BLOCK + m * stride
+                for r in range(BLOCK):
+                    w[d + r] /= w[(_J + k) * BLOCK + r]
 
 
 @njit(cache=True, inline="always")
@@ -528,21 +546,20 @@ def _advance_block(
 
 @njit(cache=True, inline="always")
 def _unpack(
-    w, dt, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied,
-    peak, saturated,
+    w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied, peak,
+    saturated,
 ):  # fmt: skip
     """Store block rows back and derive the period's outputs.
 
-    The true disturbances come from the period's stage-time series in ``dt``:
-    δ at its end, d at the start of its last substep (what that substep used)."""
+    The true disturbances are the last substep's (``_DIST``): δ at its end (the
+    period's), d at its start (what that substep used)."""
     for r in range(BLOCK):  # constant trip count: vectorised
         e = dynamics.thrust_direction(
             w[(_X + 6) * BLOCK + r], w[(_X + 7) * BLOCK + r], w[(_X + 8) * BLOCK + r]
         )
         for k in range(3):
             w[(_E + k) * BLOCK + r] = e[k]
-    stride = N_CHANNELS * BLOCK
-    end, last = 2 * n_sub * stride, (2 * n_sub - 2) * stride
+    end = (_DIST + 2 * N_CHANNELS) * BLOCK
     for r in range(min(BLOCK, rows - r0)):
         b, i = ix[r], ix[BLOCK + r]
         y, c, prm = x[b, i], ctrl[b, i], params[b, i]
@@ -556,8 +573,8 @@ def _unpack(
             tau = w[(_TAU + k) * BLOCK + r]
             u_real[b, i, k] = w[(_ACC + k) * BLOCK + r] / n_sub
             e_k = w[(_E + k) * BLOCK + r]
-            lumped_pos[b, i, k] = dt[end + k * BLOCK + r] + mass_gap * e_k
-            d = dt[last + (3 + k) * BLOCK + r]
+            lumped_pos[b, i, k] = w[end + k * BLOCK + r] + mass_gap * e_k
+            d = w[(_DIST + 3 + k) * BLOCK + r]
             # (29): d' = (l/J − l°/J°)·τ + d (d as angular acceleration; the ratios
             # as _pack computed them)
             lj_gap = w[(_LJ + k) * BLOCK + r] - w[(_LJ_NOM + k) * BLOCK + r]
@@ -603,21 +620,18 @@ def _step_blocks(
     tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
     tau_max = (limits[2], limits[3], limits[4])
-    w = np.empty(N_FIELDS * BLOCK)
-    dt = np.empty((2 * n_sub + 1) * N_CHANNELS * BLOCK)
+    w = np.empty(_series_at(ps)[1] + 3 * series_size(as_) * BLOCK)
     ix = np.empty(2 * BLOCK, np.int64)  # each row's (env, agent): one division per row
     for blk in range(first, last):
         r0 = blk * BLOCK
         _pack(
-            w, dt, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, n_sub, att_torque, pb,
-            ps, pt, ab, as_, at, psi_d, tilt_max, t_min, t_max, enforce,
+            w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d,
+            tilt_max, t_min, t_max, enforce,
         )  # fmt: skip
         for s in range(n_sub):
-            # This substep's three stage times into w, so the block loop touches one
-            # array at constant offsets (no runtime alias checks in the way of SIMD).
-            w[_DIST * BLOCK : (_DIST + 3 * N_CHANNELS) * BLOCK] = dt[
-                2 * s * N_CHANNELS * BLOCK : (2 * s + 3) * N_CHANNELS * BLOCK
-            ]
+            # In w, so the block loop touches one array at constant offsets (no
+            # runtime alias checks in the way of SIMD).
+            _disturb(w, ix, s, t, h, att_torque, ps, pt, as_, at)
             # The mode and Levant or not are fixed at compile time: LLVM vectorises
             # a loop by computing both sides of its branches, so a runtime choice
             # paid for every mode's work, and for Levant's three powers, on every
@@ -627,8 +641,8 @@ def _step_blocks(
                 omega, use_obs, enforce, tau_max,
             )  # fmt: skip
         _unpack(
-            w, dt, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied,
-            peak, saturated,
+            w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied, peak,
+            saturated,
         )  # fmt: skip
 
 
