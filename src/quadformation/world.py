@@ -238,7 +238,13 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # ``<4 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
 # attitude law's powers come from ``_vmath`` (``benchmarks/inspect_kernel.py``
 # prints the counts). With 8 rows a single n = 3 env costs two vector iterations.
+# The threaded build (large batches) uses blocks of THREADED_BLOCK rows: the
+# per-block work (packing, the disturbance series, loop set-up) spreads over
+# more rows, and a B = 4096 x 3 step ran about 12 % faster (docs/performance.md),
+# while a single env would pay for 13 padding rows. The block functions take the
+# size as their first argument (a compile-time constant of each _step_blocks copy).
 BLOCK = 8
+THREADED_BLOCK = 16
 N_CHANNELS = 6  # δ (3, m/s²) then d (3, rad/s²)
 # Fields of a block's work array, each BLOCK values long.
 _X = 0  # plant state, 12 fields
@@ -263,7 +269,7 @@ N_FIELDS = _E + 3  # then the two channels' series states (disturbances.series_s
 
 
 @vm.inlined
-def _series_at(ps: FloatArray) -> tuple[int, int]:
+def _series_at(BLOCK: int, ps: FloatArray) -> tuple[int, int]:
     """Where in a block's work array the position and attitude series states start:
     after the N_FIELDS fields, each series field 3·BLOCK values."""
     return N_FIELDS * BLOCK, (N_FIELDS + 3 * series_size(ps)) * BLOCK
@@ -271,8 +277,8 @@ def _series_at(ps: FloatArray) -> tuple[int, int]:
 
 @njit(cache=True, inline="always")
 def _pack(
-    w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d, tilt_max,
-    t_min, t_max, enforce,
+    BLOCK, w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d,
+    tilt_max, t_min, t_max, enforce,
 ):  # fmt: skip
     """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` (past the end: row r0 again) and
     start their disturbance series at the envs' ``t``; ``ix`` gets each row's env
@@ -328,19 +334,19 @@ def _pack(
             w[(_J + k) * BLOCK + r] = prm[P_J + k]
     # The disturbances' series, points at the stage times t + j·h/2 (_disturb).
     env, agent = ix[:BLOCK], ix[BLOCK:]
-    at_p, at_a = _series_at(ps)
+    at_p, at_a = _series_at(BLOCK, ps)
     series_start(pb, ps, env, agent, t, 0.5 * h, w, at_p, BLOCK)
     series_start(ab, as_, env, agent, t, 0.5 * h, w, at_a, BLOCK)
 
 
 @njit(cache=True, inline="always")
-def _disturb(w, ix, s, t, h, att_torque, ps, pt, as_, at):
+def _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at):
     """Substep ``s``'s disturbances into the ``_DIST`` fields: both channels at its
     three RK4 stage times t + j·h/2, j = 2s .. 2s + 2 (series points, continuing the
     previous substep's)."""
     env, agent = ix[:BLOCK], ix[BLOCK:]
     stride, j = N_CHANNELS * BLOCK, 2 * s
-    at_p, at_a = _series_at(ps)
+    at_p, at_a = _series_at(BLOCK, ps)
     series_points(ps, pt, env, agent, t, 0.5 * h, j, w, at_p, _DIST * BLOCK, stride, BLOCK)
     series_points(as_, at, env, agent, t, 0.5 * h, j, w, at_a, (_DIST + 3) * BLOCK, stride, BLOCK)
     if att_torque:  # a torque disturbance as an angular acceleration: divided by J
@@ -384,7 +390,7 @@ def _axis_torque(
 
 @njit(cache=True, inline="always")
 def _advance_block(
-    w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega,
+    BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega,
     use_obs, enforce, tau_max,
 ):  # fmt: skip
     """One substep of every row of a block: inner loop, limits, observer, plant.
@@ -546,7 +552,7 @@ def _advance_block(
 
 @njit(cache=True, inline="always")
 def _unpack(
-    w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied, peak,
+    BLOCK, w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied, peak,
     saturated,
 ):  # fmt: skip
     """Store block rows back and derive the period's outputs.
@@ -620,29 +626,29 @@ def _step_blocks(
     tilt_max = gains[11]
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
     tau_max = (limits[2], limits[3], limits[4])
-    w = np.empty(_series_at(ps)[1] + 3 * series_size(as_) * BLOCK)
+    w = np.empty(_series_at(BLOCK, ps)[1] + 3 * series_size(as_) * BLOCK)
     ix = np.empty(2 * BLOCK, np.int64)  # each row's (env, agent): one division per row
     for blk in range(first, last):
         r0 = blk * BLOCK
         _pack(
-            w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d,
-            tilt_max, t_min, t_max, enforce,
+            BLOCK, w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_,
+            psi_d, tilt_max, t_min, t_max, enforce,
         )  # fmt: skip
         for s in range(n_sub):
             # In w, so the block loop touches one array at constant offsets (no
             # runtime alias checks in the way of SIMD).
-            _disturb(w, ix, s, t, h, att_torque, ps, pt, as_, at)
+            _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at)
             # The mode and Levant or not are fixed at compile time: LLVM vectorises
             # a loop by computing both sides of its branches, so a runtime choice
             # paid for every mode's work, and for Levant's three powers, on every
             # row.
             _advance_block(
-                w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip,
+                BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip,
                 omega, use_obs, enforce, tau_max,
             )  # fmt: skip
         _unpack(
-            w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att, applied, peak,
-            saturated,
+            BLOCK, w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att,
+            applied, peak, saturated,
         )  # fmt: skip
 
 
@@ -684,11 +690,13 @@ def _specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.F
 # error_model="numpy": a float division by zero gives inf/NaN (the crash check
 # reports it) instead of raising, which also keeps the block loop free of
 # exception branches so it can vectorise.
-# One copy of the block code per variant: per action mode, and in acceleration
-# mode with and without Levant's differentiator (the only mode that runs one);
-# one kernel per copy and threading. numba compiles each on its first call, about
-# 10 s for a block copy, so a process compiles the row loops it uses: one, with the
-# defaults (acceleration, derivative source "none").
+# One copy of the block code per variant (per action mode, and in acceleration
+# mode with and without Levant's differentiator, the only mode that runs one) and
+# block size (BLOCK for the serial kernel, THREADED_BLOCK for the threaded one);
+# one kernel per variant and threading. numba compiles each on its first call,
+# about 10 s for a block copy, so a process compiles the row loops it uses: with
+# the defaults (acceleration, derivative source "none"), one for batches below
+# PARALLEL_BATCH envs and one for larger batches.
 _VARIANTS = {
     "acceleration": (MODE_ACCEL, False),
     "acceleration_levant": (MODE_ACCEL, True),
@@ -696,17 +704,25 @@ _VARIANTS = {
     "thrust_torque": (MODE_THRUST_TORQUE, False),
 }
 _BLOCKS = {
-    variant: njit(cache=True, error_model="numpy", fastmath={"contract"})(
-        _specialised(_step_blocks, f"_step_blocks_{variant}", _MODE=mode, _LEVANT=levant)
+    (variant, threaded): njit(cache=True, error_model="numpy", fastmath={"contract"})(
+        _specialised(
+            _step_blocks,
+            f"_step_blocks_{variant}_{size}",
+            _MODE=mode,
+            _LEVANT=levant,
+            BLOCK=size,
+        )
     )
     for variant, (mode, levant) in _VARIANTS.items()
+    for threaded, size in ((False, BLOCK), (True, THREADED_BLOCK))
 }
 _KERNELS = {
     (variant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
         _specialised(
             _kernel,
             f"_kernel_{variant}_{'parallel' if threaded else 'serial'}",
-            _step_blocks=_BLOCKS[variant],
+            _step_blocks=_BLOCKS[variant, threaded],
+            BLOCK=THREADED_BLOCK if threaded else BLOCK,
         )
     )
     for variant in _VARIANTS
@@ -735,10 +751,11 @@ def step_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
     return _KERNELS[_variant(mode, gains), threaded]
 
 
-def block_kernel(mode: str, gains: FloatArray) -> Any:
-    """The compiled block code ``_step_blocks`` for ``mode`` and ``gains``; it takes a
-    run's first and last block, then :func:`kernel_args`."""
-    return _BLOCKS[_variant(mode, gains)]
+def block_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
+    """The compiled block code ``_step_blocks`` that :func:`step_kernel` calls (its
+    block size is its global ``BLOCK``); it takes a run's first and last block, then
+    :func:`kernel_args`."""
+    return _BLOCKS[_variant(mode, gains), threaded]
 
 
 def kernel_args(
