@@ -27,10 +27,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import prange
 
+from ._compile import serial_and_threaded
 from ._types import Float32Array, FloatArray
 from .scenario import Scenario
+from .world import PARALLEL_BATCH
 
 SLOT = 8
 _PARTS_FIXED = (
@@ -107,7 +109,6 @@ class ObsLayout:
         return std
 
 
-@njit(cache=True)
 def _observe(
     x,
     pd,
@@ -128,7 +129,7 @@ def _observe(
     K = neighbors.shape[1]
     A = prev.shape[2]
     base_n = 22 + A
-    for b in range(nb):
+    for b in prange(nb):
         for i in range(na):
             o = out[b, i]
             y = x[b, i]
@@ -170,6 +171,11 @@ def _observe(
                     o[ab + 6 + k] = vd[b, k]
 
 
+# Serial and threaded builds, the threaded one for batches of PARALLEL_BATCH envs
+# or more (as the step kernel).
+_OBSERVE = serial_and_threaded(_observe)
+
+
 class Observer:
     """Builds observations for a scenario and layout into a reused float32 buffer."""
 
@@ -201,7 +207,7 @@ class Observer:
         """
         pd, vd, ad = self._reference(t) if reference is None else reference
         out = np.empty((*x.shape[:2], self.layout.size), dtype=np.float32)
-        _observe(
+        _OBSERVE[x.shape[0] >= PARALLEL_BATCH](
             x,
             pd,
             vd,

@@ -26,7 +26,6 @@ the same kernel runs large batches as runs of consecutive blocks in parallel.
 from __future__ import annotations
 
 import math
-import types
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +35,7 @@ from numba import njit, prange
 
 from . import _vmath as vm
 from . import dynamics
+from ._compile import serial_and_threaded, specialised
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -669,21 +669,6 @@ def _kernel(
         t[b] += n_sub * h
 
 
-def _specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.FunctionType:
-    """The same function under another name, with some module globals replaced.
-
-    numba freezes a global's value when it compiles, so a replaced global is a
-    compile-time constant of the copy. The name matters too: numba names a cache
-    file after a function's qualified name and first line, not its compile flags
-    or globals, so two dispatchers of one function would share (and overwrite)
-    one cache entry, and the serial build could load as the threaded one.
-    """
-    scope = {**fn.__globals__, **constants}
-    copy = types.FunctionType(fn.__code__, scope, name, fn.__defaults__, fn.__closure__)
-    copy.__qualname__ = name
-    return copy
-
-
 # fastmath={"contract"} only: LLVM may fuse a·b + c into one FMA (one rounding
 # instead of two), which shortens the row loop; no reassociation, and inf/NaN
 # keep their meaning (the crash check relies on NaN reaching the state).
@@ -705,7 +690,7 @@ _VARIANTS = {
 }
 _BLOCKS = {
     (variant, threaded): njit(cache=True, error_model="numpy", fastmath={"contract"})(
-        _specialised(
+        specialised(
             _step_blocks,
             f"_step_blocks_{variant}_{size}",
             _MODE=mode,
@@ -718,7 +703,7 @@ _BLOCKS = {
 }
 _KERNELS = {
     (variant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
-        _specialised(
+        specialised(
             _kernel,
             f"_kernel_{variant}_{'parallel' if threaded else 'serial'}",
             _step_blocks=_BLOCKS[variant, threaded],
@@ -840,13 +825,12 @@ def step(
     state.steps += 1
 
 
-@njit(cache=True)
 def _errors_and_crash(
     x, pd, edges, offsets, tilt_limit, bound, ground, has_ground, e_f, e_c, reason
 ):  # pragma: no cover - compiled
     nb, na = x.shape[0], x.shape[1]
     cos_tilt_limit = math.cos(min(tilt_limit, math.pi))  # limits >= 180° never trigger
-    for b in range(nb):
+    for b in prange(nb):
         acc = 0.0
         for e in range(edges.shape[0]):
             i, j = edges[e, 0], edges[e, 1]
@@ -889,6 +873,11 @@ def _errors_and_crash(
             reason[b] = 0
 
 
+# Serial and threaded builds: the threaded one for batches of PARALLEL_BATCH envs
+# or more, as for the step kernel.
+_ERRORS_AND_CRASH = serial_and_threaded(_errors_and_crash)
+
+
 def assess(
     state: WorldState,
     scenario: Scenario,
@@ -913,7 +902,7 @@ def assess(
     nb = state.batch
     e_f, e_c = np.empty(nb), np.empty(nb)
     reason = np.zeros(nb, dtype=np.int64)
-    _errors_and_crash(
+    _ERRORS_AND_CRASH[nb >= PARALLEL_BATCH](
         state.x,
         np.ascontiguousarray(reference_position, dtype=np.float64),
         np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2),

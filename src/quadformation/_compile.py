@@ -1,0 +1,38 @@
+"""Copies of a compiled function: with constants of its own, or serial and threaded.
+
+numba freezes a global's value when it compiles, so a copy of a function with
+some module globals replaced has them as compile-time constants (the physics
+kernel's copies per action mode and block size, ``world._BLOCKS``). A loop
+written with ``prange`` runs threaded in a ``parallel=True`` build and as a plain
+loop in a serial one: :func:`serial_and_threaded` makes both from one function,
+for work that is worth threads only on large batches.
+"""
+
+from __future__ import annotations
+
+import types
+from typing import Any
+
+from numba import njit
+
+
+def specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.FunctionType:
+    """The same function under another name, with some module globals replaced.
+
+    The name matters too: numba names a cache file after a function's qualified
+    name and first line, not its compile flags or globals, so two dispatchers of
+    one function would share (and overwrite) one cache entry, and the serial build
+    could load as the threaded one.
+    """
+    scope = {**fn.__globals__, **constants}
+    copy = types.FunctionType(fn.__code__, scope, name, fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = name
+    return copy
+
+
+def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, Any]:
+    """``(serial, threaded)`` cached numba builds of ``fn`` (threaded: ``parallel=True``)."""
+    return (
+        njit(cache=True, **options)(specialised(fn, f"{fn.__name__}_serial")),
+        njit(cache=True, parallel=True, **options)(specialised(fn, f"{fn.__name__}_parallel")),
+    )
