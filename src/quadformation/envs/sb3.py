@@ -12,6 +12,7 @@ stream ``s + b``, the same as a single ``formation_v0`` env reset with
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -70,9 +71,10 @@ class FormationSB3VecEnv(VecEnv):
         done_env = term | trunc
         dones = np.repeat(done_env, n)
         # Every row's info carries TimeLimit.truncated (SB3 reads it on done rows):
-        # copies of one template, cheaper than a setdefault pass over B·n dicts.
+        # B·n copies of one template, made by dict() through map (no Python loop),
+        # cheaper than a setdefault pass or a list comprehension.
         template = {"TimeLimit.truncated": False}
-        infos: list[dict[str, Any]] = [template.copy() for _ in range(self.num_envs)]
+        infos: list[dict[str, Any]] = list(map(dict, itertools.repeat(template, self.num_envs)))
         if done_env.any():
             rows_env = np.flatnonzero(done_env)
             for b in rows_env:
