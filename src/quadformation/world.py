@@ -610,8 +610,8 @@ def _step_blocks(
     and compiling it once keeps numba's parallel analysis away from it. It takes
     a run of blocks, not one, so that its work arrays are allocated and its
     (long) argument list is passed once per run. Compiled in one copy per action
-    mode, and in acceleration mode one for Levant's differentiator and one for the
-    other sources (``_BLOCKS``).
+    mode (in acceleration mode, one for Levant's differentiator and one for the
+    other sources) and block size, serial or threaded kernel (``_BLOCKS``).
     """
     mode = _MODE
     na = x.shape[1]
