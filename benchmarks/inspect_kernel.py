@@ -6,12 +6,11 @@ numba cannot show the code of a function it loaded from its cache, so this
 compiles fresh, uncached copies of ``world._step_blocks`` (its builds for the
 scenario's action mode and derivative source, at the serial and the threaded
 kernel's block size) with the shipped options (about 10 s each) and counts,
-in each one's LLVM IR, the
-packed-double operations (``<N x double>``: the row loop was vectorised to N
-lanes) and the calls to math functions, packed and scalar. A scalar
-``llvm.pow.f64`` call site inside a vectorised loop is the C library's pow
-run lane by lane. Prints the counts and writes nothing; docs/performance.md
-quotes them.
+in each one's LLVM IR, the packed-double operations (``<N x double>``: the row
+loop was vectorised to N lanes) and the calls to math functions, packed and
+scalar. A scalar ``llvm.pow.f64`` call site inside a vectorised loop is the C
+library's pow run lane by lane. Prints the counts and writes nothing;
+docs/performance.md quotes them.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Copies of a compiled function: with constants of its own, or serial and threaded.
+"""How the compiled code is built: the kernel's inlined helpers, and copies of a
+compiled function with constants of its own, or serial and threaded.
 
 numba freezes a global's value when it compiles, so a copy of a function with
 some module globals replaced has them as compile-time constants (the physics
@@ -36,3 +37,15 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
         njit(cache=True, **options)(specialised(fn, f"{fn.__name__}_serial")),
         njit(cache=True, parallel=True, **options)(specialised(fn, f"{fn.__name__}_parallel")),
     )
+
+
+# How every scalar helper of the physics kernel is compiled (in _vmath, dynamics,
+# control.laws, disturbances and world): once per signature, and inlined by LLVM
+# (``forceinline``: the "alwaysinline" attribute), so the kernel's row loop is
+# still straight-line code that LLVM can vectorise. numba's own inlining
+# (``inline="always"``) typed each helper's body again at every call site, and the
+# kernel has about a hundred: its first compile took about 100 s, against about
+# 10 s this way. ``fastmath={"contract"}`` as in the kernel's block code: LLVM may
+# fuse a·b + c into one FMA (one rounding instead of two), which it does for the
+# helpers' other callers too (the expert policy, the open-loop integrator).
+inlined = njit(cache=True, forceinline=True, fastmath={"contract"})

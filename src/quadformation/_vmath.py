@@ -31,20 +31,10 @@ import math
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+from numba import types
 from numba.extending import intrinsic
 
-# How every scalar helper of the physics kernel is compiled (here, in dynamics,
-# control.laws and disturbances): once per signature, and inlined by LLVM
-# (``forceinline``: the "alwaysinline" attribute), so the kernel's row loop is
-# still straight-line code that LLVM can vectorise. numba's own inlining
-# (``inline="always"``) typed each helper's body again at every call site, and the
-# kernel has about a hundred: its first compile took about 100 s, against about
-# 10 s this way. ``fastmath={"contract"}`` as in the kernel's block code: LLVM may
-# fuse a·b + c into one FMA (one rounding instead of two), which it does for the
-# helpers' other callers too (the expert policy, the open-loop integrator).
-inlined = njit(cache=True, forceinline=True, fastmath={"contract"})
-
+from ._compile import inlined
 
 # π/2 in three parts for Cody-Waite reduction: HI and MID hold 31 and 32
 # significant bits, so k·HI and k·MID are exact for |k| < 2^20, and the three sum

@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit
 
 from . import _vmath as vm
+from ._compile import inlined
 from ._types import FloatArray
 
 ATTITUDE_UNITS = ("angular_acceleration", "torque")
@@ -253,7 +254,7 @@ class ChannelArrays:
         self.refresh_bias()
 
 
-@vm.inlined
+@inlined
 def channel_value(
     bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, b: int, i: int, k: int, t: float
 ) -> float:
@@ -275,13 +276,13 @@ def channel_value(
 SERIES_FIELDS = 5
 
 
-@vm.inlined
+@inlined
 def series_size(sinusoids: FloatArray) -> int:
     """Fields of a channel's series state (each 3·width values) for its sinusoid array."""
     return 1 + SERIES_FIELDS * sinusoids.shape[2]
 
 
-@vm.inlined
+@inlined
 def _sinusoid_fields(at: int, s: int, width: int) -> tuple[int, int, int, int, int]:
     """Where sinusoid ``s``'s 5 fields start in a series state at ``at``, as unsigned
     offsets: numba wraps a negative signed index around, and the check for it
@@ -294,7 +295,7 @@ def _sinusoid_fields(at: int, s: int, width: int) -> tuple[int, int, int, int, i
     return f0, f1, f2, f3, f3 + n3
 
 
-@vm.inlined
+@inlined
 def series_start(
     bias: FloatArray,
     sinusoids: FloatArray,
@@ -337,7 +338,7 @@ def series_start(
             w[f3 + q], w[f4 + q] = sd, cd
 
 
-@vm.inlined
+@inlined
 def series_points(
     sinusoids: FloatArray,
     steps: FloatArray,

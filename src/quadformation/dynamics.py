@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from . import _vmath as vm
+from ._compile import inlined
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -43,7 +44,7 @@ SEMI_IMPLICIT_EULER = 1
 INTEGRATORS = {"rk4": RK4, "semi_implicit_euler": SEMI_IMPLICIT_EULER}
 
 
-@vm.inlined
+@inlined
 def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Unit thrust axis in the world frame for Euler angles (φ, θ, ψ), from (2)."""
     sf, cf = vm.sincos(phi)
@@ -52,7 +53,7 @@ def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float
     return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
 
 
-@vm.inlined
+@inlined
 def derivative(y: State, axis: Vec3, a: float, wu: Vec3, d: Dist, g: float) -> State:
     """``ẏ`` of one agent: (2) and (3).
 
@@ -77,7 +78,7 @@ def derivative(y: State, axis: Vec3, a: float, wu: Vec3, d: Dist, g: float) -> S
     )
 
 
-@vm.inlined
+@inlined
 def _axpy(y: State, c: float, k: State) -> State:
     """``y + c·k``, elementwise over the 12 state scalars."""
     return (
@@ -96,12 +97,12 @@ def _axpy(y: State, c: float, k: State) -> State:
     )
 
 
-@vm.inlined
+@inlined
 def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float) -> State:
     return derivative(y, thrust_direction(y[6], y[7], y[8]), a, wu, d, g)
 
 
-@vm.inlined
+@inlined
 def substep(
     y: State,
     axis: Vec3,

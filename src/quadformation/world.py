@@ -33,9 +33,8 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from . import _vmath as vm
 from . import dynamics
-from ._compile import serial_and_threaded, specialised
+from ._compile import inlined, serial_and_threaded, specialised
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -268,7 +267,7 @@ _E = _DIST + 3 * N_CHANNELS  # thrust axis at the end of the period, 3
 N_FIELDS = _E + 3  # then the two channels' series states (disturbances.series_start)
 
 
-@vm.inlined
+@inlined
 def _series_at(BLOCK: int, ps: FloatArray) -> tuple[int, int]:
     """Where in a block's work array the position and attitude series states start:
     after the N_FIELDS fields, each series field 3·BLOCK values."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 from .. import _vmath as vm
+from .._compile import inlined
 
 # Derivative sources for the desired attitude's feed-forward in (32).
 DERIV_NONE = 0
@@ -21,7 +22,7 @@ DERIV_LINEAR = 2
 DERIVATIVE_SOURCES = {"none": DERIV_NONE, "levant": DERIV_LEVANT, "linear": DERIV_LINEAR}
 
 
-@vm.inlined
+@inlined
 def _with_sign_of(x: float, magnitude: float) -> float:
     """``sign(x)·magnitude`` (0 at x = 0)."""
     if x > 0.0:
@@ -31,19 +32,19 @@ def _with_sign_of(x: float, magnitude: float) -> float:
     return 0.0
 
 
-@vm.inlined
+@inlined
 def sig(x: float, alpha: float) -> float:
     """(8): sig^α(x) = sign(x)·|x|^α (0 at x = 0), for α > 0 (the power is ``_vmath.pow``)."""
     return _with_sign_of(x, vm.pow(abs(x), alpha))
 
 
-@vm.inlined
+@inlined
 def sig_half(x: float) -> float:
     """sig^{1/2}(x) through the square root (exact rounding, and cheaper than a power)."""
     return _with_sign_of(x, math.sqrt(abs(x)))
 
 
-@vm.inlined
+@inlined
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     if x > 0.0:
@@ -53,7 +54,7 @@ def sign(x: float) -> float:
     return 0.0
 
 
-@vm.inlined
+@inlined
 def observer_step(
     xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float
 ) -> tuple[float, float]:
@@ -76,7 +77,7 @@ def observer_step(
 MIN_VERTICAL_FRACTION = 0.25
 
 
-@vm.inlined
+@inlined
 def thrust_and_attitude(
     u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float, tilt_max: float
 ) -> tuple[float, float, float]:
@@ -110,7 +111,7 @@ def thrust_and_attitude(
     return mass_nom * norm, math.asin(ratio), math.atan2(u_p * c + u_q * s, w)
 
 
-@vm.inlined
+@inlined
 def attitude_law(
     ang_d: float,
     rate_d: float,
@@ -131,7 +132,7 @@ def attitude_law(
     return acc_d + a_p * sig(ang_d - ang, beta1) + a_d * sig(rate_d - rate, beta2) - dhat
 
 
-@vm.inlined
+@inlined
 def levant_step(
     z0: float, z1: float, z2: float, f: float, lipschitz: float, h: float
 ) -> tuple[float, float, float]:
@@ -152,7 +153,7 @@ def levant_step(
     return z0 + h * v0, z1 + h * v1, z2 + h * v2
 
 
-@vm.inlined
+@inlined
 def linear_step(
     z0: float, z1: float, z2: float, f: float, omega: float, h: float
 ) -> tuple[float, float, float]:
@@ -170,7 +171,7 @@ def linear_step(
     )
 
 
-@vm.inlined
+@inlined
 def differentiate(
     z0: float, z1: float, z2: float, f: float, source: int, lipschitz: float, omega: float, h: float
 ) -> tuple[float, float, float]:
