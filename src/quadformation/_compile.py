@@ -6,7 +6,8 @@ some module globals replaced has them as compile-time constants (the physics
 kernel's copies per action mode and block size, ``world._BLOCKS``). A loop
 written with ``prange`` runs threaded in a ``parallel=True`` build and as a plain
 loop in a serial one: :func:`serial_and_threaded` makes both from one function,
-for work that is worth threads only on large batches.
+for work that is worth threads only on large batches. :func:`prefer_wide_vectors`
+lets LLVM vectorise a function's loops with 512-bit registers where the CPU has them.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import types
 from typing import Any
 
 from numba import njit
+from numba import types as nbtypes
+from numba.extending import intrinsic
 
 
 def specialised(fn: types.FunctionType, name: str, **constants: Any) -> types.FunctionType:
@@ -49,3 +52,27 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
 # fuse a·b + c into one FMA (one rounding instead of two), which it does for the
 # helpers' other callers too (the expert policy, the open-loop integrator).
 inlined = njit(cache=True, forceinline=True, fastmath={"contract"})
+
+
+# LLVM's tuning for Intel's AVX-512 cores (this machine's Emerald Rapids among
+# them) prefers 256-bit vectors, so numba's loops there use half the register width.
+# The function attribute "prefer-vector-width" (clang's -mprefer-vector-width,
+# per function) raises that for one function; on a CPU without AVX-512 the widest
+# vector is 256 bits anyway and the attribute changes nothing. The process-wide
+# switch (NUMBA_CPU_FEATURES with -prefer-256-bit) would reach every numba loop
+# in the user's process, not only ours.
+
+
+@intrinsic
+def prefer_wide_vectors(typingctx):  # pragma: no cover - compiled
+    """Mark the calling compiled function ``"prefer-vector-width"="512"``: LLVM's
+    loop vectoriser may then use 512-bit vectors (8 float64 lanes) in it. Call it
+    once, anywhere in the function's body; it emits no instruction."""
+
+    def codegen(context, builder, signature, args):
+        # llvmlite checks attribute names against LLVM's keyword attributes; a
+        # string attribute is written into the IR as given.
+        set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return nbtypes.none(), codegen

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import dynamics
-from ._compile import inlined, serial_and_threaded, specialised
+from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -232,14 +232,16 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # end to end; the last block is padded with copies of its first row, computed
 # and dropped). A block's arrays are field-major, BLOCK values per field, so the
 # loop over its rows reads contiguous memory with a constant trip count, and
-# LLVM (numba 0.68, this machine) vectorises it to 4 float64 lanes: the row loop
-# of an uncached build's ``_step_blocks.inspect_llvm(...)`` holds packed
-# ``<4 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
+# LLVM (numba 0.68) vectorises it: to 8 float64 lanes on a CPU with AVX-512,
+# which _step_blocks asks for (``_compile.prefer_wide_vectors``; LLVM would use 4
+# there by default), and to 4 with AVX2. On this machine the row loop of an
+# uncached build's ``_step_blocks.inspect_llvm(...)`` holds packed
+# ``<8 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
 # attitude law's powers come from ``_vmath`` (``benchmarks/inspect_kernel.py``
-# prints the counts). With 8 rows a single n = 3 env costs two vector iterations.
+# prints the counts). With 8 rows a single n = 3 env costs one vector iteration.
 # The threaded build (large batches) uses blocks of THREADED_BLOCK rows: the
 # per-block work (packing, the disturbance series, loop set-up) spreads over
-# more rows, and a B = 4096 x 3 step ran about 12 % faster (docs/performance.md),
+# more rows, and a B = 4096 x 3 step ran about 10 % faster (docs/performance.md),
 # while a single env would pay for 13 padding rows. The block functions take the
 # size as their first argument (a compile-time constant of each _step_blocks copy).
 BLOCK = 8
@@ -612,6 +614,7 @@ def _step_blocks(
     mode (in acceleration mode, one for Levant's differentiator and one for the
     other sources) and block size, serial or threaded kernel (``_BLOCKS``).
     """
+    prefer_wide_vectors()  # the row loop in 8 lanes where the CPU has AVX-512
     mode = _MODE
     na = x.shape[1]
     rows = x.shape[0] * na

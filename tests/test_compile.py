@@ -1,0 +1,53 @@
+"""How compiled code is built: the wide-vector attribute of the step kernel's block code."""
+
+from __future__ import annotations
+
+import re
+
+import llvmlite.binding as llvm
+import numpy as np
+from numba import njit
+
+from quadformation import world
+from quadformation._compile import prefer_wide_vectors
+
+ATTRIBUTE = '"prefer-vector-width"="512"'
+
+
+def _axpy(a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    for i in range(y.shape[0]):
+        y[i] += a[i] * x[i]
+
+
+def _axpy_wide(a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    prefer_wide_vectors()
+    for i in range(y.shape[0]):
+        y[i] += a[i] * x[i]
+
+
+def _lanes(ir: str) -> set[int]:
+    return {int(n) for n in re.findall(r"<(\d+) x double>", ir)}
+
+
+def test_prefer_wide_vectors_marks_only_its_caller_and_keeps_results() -> None:
+    plain, wide = njit(_axpy), njit(_axpy_wide)  # uncached: their IR can be inspected
+    a, x = np.linspace(0.0, 1.0, 100), np.linspace(-1.0, 2.0, 100)
+    y_plain, y_wide = np.ones(100), np.ones(100)
+    plain(a, x, y_plain)
+    wide(a, x, y_wide)
+    np.testing.assert_array_equal(y_wide, y_plain)
+    ir_plain = plain.inspect_llvm(plain.signatures[0])
+    ir_wide = wide.inspect_llvm(wide.signatures[0])
+    assert ATTRIBUTE in ir_wide
+    assert ATTRIBUTE not in ir_plain
+    if "+avx512f" in llvm.get_host_cpu_features().flatten().split(","):
+        assert 8 in _lanes(ir_wide)  # 512-bit vectors where the CPU has them
+    assert 8 not in _lanes(ir_plain)  # numba's default: 256 bits at most
+
+
+def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
+    # Every copy of the block code (per mode and block size) shares its source.
+    source = world._step_blocks.__code__
+    assert "prefer_wide_vectors" in source.co_names
+    for copy in world._BLOCKS.values():
+        assert copy.py_func.__code__ is source
