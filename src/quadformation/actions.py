@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ._types import FloatArray
 from .scenario import Scenario
@@ -52,11 +53,34 @@ class ActionScale:
 
     def to_physical(self, action: np.ndarray) -> FloatArray:
         """Physical command (float64) for normalised actions (..., A)."""
-        return self.offset + self.scale * np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.ndim == 0 or a.shape[-1] != self.dim:
+            raise ValueError(
+                f"actions have shape {a.shape}; expected (..., {self.dim}) for {self.mode!r}"
+            )
+        if a.dtype not in (np.float32, np.float64):
+            a = a.astype(np.float64)
+        out = np.empty(a.shape)
+        _affine(np.ascontiguousarray(a), self.offset, self.scale, out)
+        return out
 
     def to_normalized(self, command: np.ndarray) -> FloatArray:
         """Inverse of :meth:`to_physical` (no clipping)."""
         return (np.asarray(command, dtype=np.float64) - self.offset) / self.scale
+
+
+@njit(cache=True)
+def _affine(action: np.ndarray, offset: FloatArray, scale: FloatArray, out: FloatArray) -> None:
+    """``out = offset + scale · action`` over the last axis, in float64.
+
+    The same operations and rounding as numpy's broadcast expression, whose
+    inner loop over a last axis of 3 or 4 values cost about 0.2 ms for
+    B = 4096 × 3 (a compiled loop: a few µs)."""
+    dim = offset.shape[0]
+    a, o = action.reshape(-1), out.reshape(-1)
+    for r in range(a.shape[0] // dim):
+        for k in range(dim):
+            o[r * dim + k] = offset[k] + scale[k] * np.float64(a[r * dim + k])
 
 
 def check_actions(actions: np.ndarray, where: str = "actions") -> None:
