@@ -17,9 +17,10 @@ the script (small batches, short windows); its numbers are not the goals'.
 Sections (numbers as in issue 5):
  1. one ParallelEnv, n = 3, PettingZoo dict API vs MPE2 ``simple_spread_v3`` (N = 3,
     continuous actions, its ``parallel_env``): env-steps/s.
- 2. B = 4096 × n = 3: agent-steps/s of ``FormationCore.step`` and of the SB3 VecEnv
-    vs VMAS ``drone`` (debug scenario, 10 substeps) on the CPU, timed with 2 and with 1
-    torch threads; the ratio uses VMAS's faster setting.
+ 2. B = 4096 × n = 3: agent-steps/s of ``FormationCore.step``, the SB3 VecEnv and the
+    Gymnasium VectorEnv (``gymnasium.make_vec``) vs VMAS ``drone`` (debug scenario, 10
+    substeps) on the CPU, timed with 2 and with 1 torch threads; the ratio uses VMAS's
+    faster setting.
  3. one env, n = 10, 100, 1000 on a ring: cost per agent-step (core and ParallelEnv).
  4. expert: agent-actions/s at B·n = 12,288 rows, latency of one call at n = 3.
  5. resident memory added by B = 4096 × n = 3 (core + SB3 VecEnv), fresh subprocess.
@@ -42,6 +43,7 @@ import warnings
 from collections.abc import Callable
 from pathlib import Path
 
+import gymnasium
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -259,12 +261,19 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
     vec.seed(0)
     vec.reset()
     va = np.zeros((B * n, 3), np.float32)
+    gym_vec = gymnasium.make_vec(qf.FORMATION_V0, num_envs=B, scenario="paper")
+    gym_vec.reset(seed=0)
+    ga = np.zeros((B, n * 3), np.float32)
 
     def sb3_step() -> None:
         vec.step_async(va)
         vec.step_wait()
 
-    fns: dict[str, Callable[[], object]] = {"core": lambda: core.step(a), "sb3": sb3_step}
+    fns: dict[str, Callable[[], object]] = {
+        "core": lambda: core.step(a),
+        "gym": lambda: gym_vec.step(ga),
+        "sb3": sb3_step,
+    }
     if with_vmas:
         import torch
 
@@ -292,8 +301,10 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
         "n_agents": n,
         "parallel_kernel_threaded": _threaded(),
         "core_agent_steps_per_s": rows / t["core"],
+        "gym_agent_steps_per_s": rows / t["gym"],
         "sb3_agent_steps_per_s": rows / t["sb3"],
         "core_step_ms": t["core"] * 1e3,
+        "gym_step_ms": t["gym"] * 1e3,
         "sb3_step_ms": t["sb3"] * 1e3,
     }
     if with_vmas:
@@ -307,6 +318,7 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
             vmas_1thread_agent_steps_per_s=rows / t["vmas_1thread"],
             vmas_step_ms=t["vmas"] * 1e3,
             ratio_core=t["vmas"] / t["core"],
+            ratio_gym=t["vmas"] / t["gym"],
             ratio_sb3=t["vmas"] / t["sb3"],
         )
     return out
@@ -497,6 +509,7 @@ def table(r: dict) -> str:
     for tag, what, key in (
         ("2a", "FormationCore.step", "core"),
         ("2b", "SB3 VecEnv step", "sb3"),
+        ("2c", "Gymnasium VectorEnv step", "gym"),
     ):
         ours = _f(b[key + "_agent_steps_per_s"])
         lead = f"| {tag} | B={b['batch']}×3, agent-steps/s, {what} | {ours} "
@@ -510,7 +523,7 @@ def table(r: dict) -> str:
             rows.append(lead + f"| {skip_cells('vmas')}≥ 2× | n/a |")
     if "ratio_core" in b:
         rows.append(
-            f"| 2c | VMAS {b['vmas_scenario']} agent-steps/s with 2 / 1 torch threads | | "
+            f"| 2d | VMAS {b['vmas_scenario']} agent-steps/s with 2 / 1 torch threads | | "
             f"{_f(b['vmas_2threads_agent_steps_per_s'])} / "
             f"{_f(b['vmas_1thread_agent_steps_per_s'])} | | | |"
         )

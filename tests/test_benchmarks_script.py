@@ -62,6 +62,7 @@ def test_quick_run_with_peers(tmp_path: Path) -> None:
     assert res["pz"]["ratio"] > 0
     assert res["batched"]["ratio_core"] > 0
     assert res["batched"]["ratio_sb3"] > 0
+    assert res["batched"]["ratio_gym"] > 0
     assert "MPE2 simple_spread_v3: " in res["table"]
     assert "same run" in res["table"]
 
@@ -80,8 +81,8 @@ def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
     assert all("not installed" in why for why in res["peers_skipped"].values())
     assert "ratio" not in res["pz"]
     assert "ratio_core" not in res["batched"]
-    assert res["table"].count("skipped, not installed") == 3  # rows 1, 2a, 2b
-    assert res["table"].count("| n/a |") == 3
+    assert res["table"].count("skipped, not installed") == 4  # rows 1, 2a, 2b, 2c
+    assert res["table"].count("| n/a |") == 4
     assert res["machine"]["versions"]["vmas"] is None
 
 
