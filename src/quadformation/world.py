@@ -279,11 +279,11 @@ def _series_at(BLOCK: int, ps: FloatArray) -> tuple[int, int]:
 @njit(cache=True, inline="always")
 def _pack(
     BLOCK, w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_, psi_d,
-    tilt_max, t_min, t_max, enforce,
+    head, t_min, t_max, enforce,
 ):  # fmt: skip
     """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` (past the end: row r0 again) and
     start their disturbance series at the envs' ``t``; ``ix`` gets each row's env
-    (first BLOCK) and agent (next BLOCK)."""
+    (first BLOCK) and agent (next BLOCK). ``head`` is ``laws.heading(psi_d, ...)``."""
     for r in range(BLOCK):
         row = r0 + r if r0 + r < rows else r0
         b, i = row // na, row % na
@@ -299,7 +299,7 @@ def _pack(
         ang = (0.0, 0.0, psi_d)
         if mode != MODE_THRUST_TORQUE:
             thrust, phi_d, theta_d = laws.thrust_and_attitude(
-                cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, psi_d, tilt_max
+                cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, head
             )
             ang = (phi_d, theta_d, psi_d)
             if mode == MODE_ACCEL and c[15] == 0.0:
@@ -625,7 +625,7 @@ def _step_blocks(
     else:  # the linear differentiator has no power: both sides of the choice cost little
         deriv = laws.DERIV_LINEAR if int(gains[6]) == laws.DERIV_LINEAR else laws.DERIV_NONE
     lip, omega, psi_d, use_obs = gains[7], gains[8], gains[9], gains[10] > 0.5
-    tilt_max = gains[11]
+    head = laws.heading(psi_d, gains[11])  # gains[11]: the tilt limit
     t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
     tau_max = (limits[2], limits[3], limits[4])
     w = np.empty(_series_at(BLOCK, ps)[1] + 3 * series_size(as_) * BLOCK)
@@ -634,7 +634,7 @@ def _step_blocks(
         r0 = blk * BLOCK
         _pack(
             BLOCK, w, ix, r0, rows, na, x, t, ctrl, cmd, mode, params, g, h, pb, ps, ab, as_,
-            psi_d, tilt_max, t_min, t_max, enforce,
+            psi_d, head, t_min, t_max, enforce,
         )  # fmt: skip
         for s in range(n_sub):
             # In w, so the block loop touches one array at constant offsets (no

@@ -53,7 +53,7 @@ def _expert_kernel(
     a_p, a_d, b1, b2 = att_gains[0], att_gains[1], att_gains[2], att_gains[3]
     rho1, rho2, deriv = att_gains[4], att_gains[5], int(att_gains[6])
     lip, omega, psi_d, use_aobs = att_gains[7], att_gains[8], att_gains[9], att_gains[10] > 0.5
-    tilt_max = att_gains[11]
+    head = laws.heading(psi_d, att_gains[11])  # att_gains[11]: the tilt limit
     m_nom, g = nominal[0], nominal[1]
     u = np.zeros(3)
     ang_d = np.zeros(3)
@@ -97,9 +97,7 @@ def _expert_kernel(
             for k in range(3):
                 cmd[k] = u[k]
         else:
-            thrust, ang_d[0], ang_d[1] = laws.thrust_and_attitude(
-                u[0], u[1], u[2], m_nom, g, psi_d, tilt_max
-            )
+            thrust, ang_d[0], ang_d[1] = laws.thrust_and_attitude(u[0], u[1], u[2], m_nom, g, head)
             ang_d[2] = psi_d
             cmd[0] = thrust
             for k in range(3):

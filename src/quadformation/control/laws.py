@@ -78,34 +78,48 @@ MIN_VERTICAL_FRACTION = 0.25
 
 
 @inlined
+def heading(psi_d: float, tilt_max: float) -> tuple[float, float, float]:
+    """``(sin ψ_d, cos ψ_d, tan(tilt_max))`` for :func:`thrust_and_attitude`, the tangent
+    0 when ``tilt_max <= 0`` (no cone). Constants of a control period: callers that
+    loop over agents compute them once, not per agent (three C library calls)."""
+    return math.sin(psi_d), math.cos(psi_d), math.tan(tilt_max) if tilt_max > 0.0 else 0.0
+
+
+@inlined
 def thrust_and_attitude(
-    u_p: float, u_q: float, u_r: float, mass_nom: float, g: float, psi_d: float, tilt_max: float
+    u_p: float,
+    u_q: float,
+    u_r: float,
+    mass_nom: float,
+    g: float,
+    head: tuple[float, float, float],
 ) -> tuple[float, float, float]:
     """(26): thrust and desired roll/pitch that realise the virtual control ``u``.
 
     ``T_d = m°·‖(u_p, u_q, u_r + g)‖``, ``φ_d = asin(m°/T_d·(u_p sψ_d − u_q cψ_d))``,
     ``θ_d = atan2(u_p cψ_d + u_q sψ_d, u_r + g)``. The paper prints arctan(·/(u_r+g));
     atan2 is the same wherever that is valid and stays right when u_r + g ≤ 0
-    (NOTES.md). Returns ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives
-    zero thrust and level attitude.
+    (NOTES.md). ``head`` is :func:`heading` of ψ_d and the tilt limit. Returns
+    ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives zero thrust and level
+    attitude.
 
-    ``tilt_max > 0`` (rad) limits the thrust vector to a cone (not in the paper):
-    ``u_r + g`` is raised to at least ``MIN_VERTICAL_FRACTION·g`` and the
-    horizontal part is scaled down to ``(u_r + g)·tan(tilt_max)``. ``tilt_max <= 0``
-    applies (26) as printed.
+    A tilt limit ``tilt_max > 0`` (rad) limits the thrust vector to a cone (not in
+    the paper): ``u_r + g`` is raised to at least ``MIN_VERTICAL_FRACTION·g`` and
+    the horizontal part is scaled down to ``(u_r + g)·tan(tilt_max)``. Without one,
+    (26) applies as printed.
     """
+    s, c, cone = head
     w = u_r + g
-    if tilt_max > 0.0:
+    if cone > 0.0:
         w = max(w, MIN_VERTICAL_FRACTION * g)
         horiz = math.sqrt(u_p * u_p + u_q * u_q)
-        cap = w * math.tan(tilt_max)
+        cap = w * cone
         if horiz > cap:
             u_p *= cap / horiz
             u_q *= cap / horiz
     norm = math.sqrt(u_p * u_p + u_q * u_q + w * w)
     if norm == 0.0:
         return 0.0, 0.0, 0.0
-    s, c = math.sin(psi_d), math.cos(psi_d)
     ratio = (u_p * s - u_q * c) / norm
     ratio = min(1.0, max(-1.0, ratio))  # rounding only: |ratio| <= 1 by construction
     return mass_nom * norm, math.asin(ratio), math.atan2(u_p * c + u_q * s, w)
