@@ -1,4 +1,4 @@
-"""_vmath.sincos and _vmath.pow against numpy: accuracy, constants, special values, SIMD."""
+"""The _vmath functions against numpy: accuracy, constants, special values, SIMD."""
 
 from __future__ import annotations
 
@@ -163,3 +163,74 @@ def test_fma_rounds_once() -> None:
         assert Decimal(p) + Decimal(err) == Decimal(a) * Decimal(b)
         nonzero += err != 0.0
     assert nonzero > 150
+
+
+@njit(error_model="numpy")
+def _arc(y, x, out):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        out[0, i] = vm.atan2(y[i], x[i])
+        out[1, i] = vm.asin(y[i])
+
+
+def _run_arc(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    out = np.empty((2, y.size))
+    _arc(np.ascontiguousarray(y, np.float64), np.ascontiguousarray(x, np.float64), out)
+    return out
+
+
+def test_pi_over_4_parts_sum_to_pi_over_4() -> None:
+    quarter_pi = _pi() / 4
+    assert vm.PIO4 == float(quarter_pi)  # the nearest double
+    assert abs(Decimal(vm.PIO4) + Decimal(vm.PIO4_LO) - quarter_pi) < Decimal(10) ** -32
+
+
+def test_atan2_is_within_3_ulps_of_numpy() -> None:
+    rng = np.random.default_rng(3)
+    n = 200_000
+    sign = rng.choice([-1.0, 1.0], (2, n))
+    y = rng.uniform(-1.0, 1.0, n)
+    cases = [
+        rng.uniform(-1.0, 1.0, (2, n)),  # every octant and the reductions' seams
+        sign * 10.0 ** rng.uniform(-300, 300, (2, n)),  # ratios from 1e-600 to 1e600
+        np.stack([y, y * (1.0 + rng.uniform(-1e-3, 1e-3, n)) * sign[0]]),  # |y| ≈ |x|
+    ]
+    for y, x in cases:
+        want = np.arctan2(y, x)
+        got = _run_arc(y, x)[0]
+        ok = want != 0.0
+        assert _ulps(got[ok], want[ok]).max() <= 3.0
+        np.testing.assert_array_equal(got[~ok], want[~ok])
+
+
+def test_asin_is_within_4_ulps_of_numpy() -> None:
+    rng = np.random.default_rng(4)
+    x = np.concatenate(
+        [
+            rng.uniform(-1.0, 1.0, 200_000),
+            rng.choice([-1.0, 1.0], 50_000) * (1.0 - 10.0 ** rng.uniform(-16, -1, 50_000)),
+            rng.choice([-1.0, 1.0], 50_000) * 10.0 ** rng.uniform(-300, -1, 50_000),
+        ]
+    )
+    assert _ulps(_run_arc(x, np.ones_like(x))[1], np.arcsin(x)).max() <= 4.0
+
+
+def test_atan2_and_asin_special_values_are_numpys() -> None:
+    v = [0.0, -0.0, 1.0, -1.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, 1e308, -1e-310]
+    y, x = (a.ravel() for a in np.meshgrid(v, v))
+    got, want = _run_arc(y, x)[0], np.arctan2(y, x)
+    np.testing.assert_array_equal(got, want)  # NaN where numpy has NaN
+    real = ~np.isnan(want)
+    np.testing.assert_array_equal(np.signbit(got[real]), np.signbit(want[real]))  # -0 too
+    s = np.array([0.0, -0.0, 1.0, -1.0, 0.5, 1e-310, -5e-324, 1.0 + 2**-52, -2.0, np.nan])
+    with np.errstate(invalid="ignore"):
+        want = np.arcsin(s)
+    got = _run_arc(s, np.ones_like(s))[1]
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got[:2]), [False, True])
+
+
+def test_a_loop_over_atan2_and_asin_compiles_to_simd_without_library_calls() -> None:
+    _run_arc(np.ones(8), np.ones(8))
+    ir = _arc.inspect_llvm(_arc.signatures[0])
+    assert "x double>" in ir
+    assert "@atan2" not in ir and "@asin" not in ir

@@ -23,6 +23,15 @@ call LLVM cannot vectorise, so it ran lane by lane inside the vectorised row
 loop. Accuracy (``tests/test_vmath.py``, against numpy): within 3 ulps over
 10^-310 .. 10^300, within 2 ulps for the arguments the controllers meet; glibc's
 is within 1.
+
+:func:`atan2` and :func:`asin` are for the per-period conversion of the
+virtual control into a desired attitude, (26), which runs once per agent and
+control period: as C library calls they kept that loop scalar. atan2 reduces
+its argument twice (to |t| <= 1/2, then by the half-angle formula to
+|v| <= 0.2361) and sums the Taylor series of atan (plain coefficients
+(-1)^k/(2k+1)); asin(x) is atan2(x, sqrt((1 - x)(1 + x))). Accuracy
+(``tests/test_vmath.py``, against numpy): atan2 within 3 ulps, asin within 4
+(glibc's are within 1); zeros, infinities and NaN give numpy's results.
 """
 
 from __future__ import annotations
@@ -210,3 +219,67 @@ def pow(x: float, a: float) -> float:
     q = a * rest
     y = p + q  # Fast2Sum: |p| >= |q| (|rest| <= ln2/2 + tiny, and p = 0 when e = 0)
     return _exp(y, ((p - y) + q) + err)
+
+
+# π/4 as a double and the rest (rounded): the result of atan2 is m·π/4 ± atan(·).
+PIO4 = 7.85398163397448278999e-01
+PIO4_LO = 3.06161699786838301793e-17
+# atan v = v + v·z·Σ_k (−1)^(k+1)/(2k+3)·z^k, z = v²; for |v| <= tan(atan(1/2)/2)
+# = 0.2361, z < 0.0558 and the terms past z^12 are below 2^-58 of v.
+_ATAN = tuple((-1.0) ** (k + 1) / (2 * k + 3) for k in range(13))  # z^0 … z^12
+
+
+@inlined
+def atan2(y: float, x: float) -> float:
+    """The angle of the point ``(x, y)``, in [−π, π] (the C library's atan2)."""
+    ax, ay = abs(x), abs(y)
+    swap = ay > ax
+    num = ax if swap else ay
+    den = ay if swap else ax
+    t = num / den  # in [0, 1]
+    if den == 0.0:  # both zero
+        t = 0.0
+    if num == math.inf:  # both infinite
+        t = 1.0
+    # The angle is m·π/4 + σ·atan u, |u| <= 1/2: for t >= 1/2,
+    # atan t = π/4 + atan((num − den)/(num + den)), whose numerator is exact
+    # (Sterbenz); swapping is π/2 − (·), x < 0 is π − (·).
+    big = t >= 0.5
+    half = 0.5 if den > 1e300 else 1.0  # keeps num + den finite
+    u = (half * num - half * den) / (half * num + half * den) if big else t
+    if num == math.inf:  # both infinite: atan 1 = π/4 + atan 0
+        u = 0.0
+    m = 1.0 if big else 0.0
+    sigma = 1.0
+    if swap:
+        m, sigma = 2.0 - m, -sigma
+    if _bits(x) < 0:  # x < 0, or x = −0
+        m, sigma = 4.0 - m, -sigma
+    # atan u = 2·atan(v), v = u/(1 + √(1 + u²)), |v| <= 0.2361. With w = 2v (the
+    # doubling before the division, so a tiny u keeps its last bit):
+    # atan u = w + w·z·Σ, z = v² = w²/4.
+    w = (u + u) / (1.0 + math.sqrt(fma(u, u, 1.0)))
+    z = 0.25 * (w * w)
+    c = _ATAN
+    z2 = z * z
+    z4 = z2 * z2
+    z8 = z4 * z4
+    q0 = fma(fma(c[3], z, c[2]), z2, fma(c[1], z, c[0]))
+    q1 = fma(fma(c[7], z, c[6]), z2, fma(c[5], z, c[4]))
+    q2 = fma(fma(c[11], z, c[10]), z2, fma(c[9], z, c[8]))
+    q2 = fma(c[12], z4, q2)
+    a = fma(w * z, fma(q2, z8, fma(q1, z4, q0)), w)
+    base = m * PIO4  # exact but for m = 3, whose rounding error the FMA recovers
+    base_lo = fma(m, PIO4, -base) + m * PIO4_LO
+    r = base + fma(sigma, a, base_lo)
+    if _bits(y) < 0:
+        r = -r
+    if x != x or y != y:
+        r = x + y
+    return r
+
+
+@inlined
+def asin(x: float) -> float:
+    """asin x for |x| <= 1 (NaN outside, as the C library's)."""
+    return atan2(x, math.sqrt((1.0 - x) * (1.0 + x)))

@@ -266,7 +266,9 @@ _LJ_NOM = _JL_NOM + 3  # nominal l°/J° (c°/J° for yaw), 3
 _J = _LJ_NOM + 3  # true J, 3 (a torque disturbance is divided by it)
 _DIST = _J + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
 _E = _DIST + 3 * N_CHANNELS  # thrust axis at the end of the period, 3
-N_FIELDS = _E + 3  # then the two channels' series states (disturbances.series_start)
+_U = _E + 3  # the period's command u (acceleration modes), 3
+_MASS = _U + 3  # true and nominal mass, 2
+N_FIELDS = _MASS + 2  # then the two channels' series states (disturbances.series_start)
 
 
 @inlined
@@ -284,7 +286,7 @@ def _pack(
     """Load block rows ``r0 .. r0 + BLOCK`` into ``w`` (past the end: row r0 again) and
     start their disturbance series at the envs' ``t``; ``ix`` gets each row's env
     (first BLOCK) and agent (next BLOCK). ``head`` is ``laws.heading(psi_d, ...)``."""
-    for r in range(BLOCK):
+    for r in range(BLOCK):  # the gather: scalar
         row = r0 + r if r0 + r < rows else r0
         b, i = row // na, row % na
         ix[r], ix[BLOCK + r] = b, i
@@ -293,38 +295,18 @@ def _pack(
             w[(_X + k) * BLOCK + r] = y[k]
         for k in range(CTRL_DIM):
             w[(_C + k) * BLOCK + r] = c[k]
-        m_nom = prm[P_MASS_NOM]
-        sat = 0.0
-        thrust = 0.0
-        ang = (0.0, 0.0, psi_d)
         if mode != MODE_THRUST_TORQUE:
-            thrust, phi_d, theta_d = laws.thrust_and_attitude(
-                cmd[b, i, 0], cmd[b, i, 1], cmd[b, i, 2], m_nom, g, head
-            )
-            ang = (phi_d, theta_d, psi_d)
-            if mode == MODE_ACCEL and c[15] == 0.0:
-                # A new inner loop: its differentiators start at Φ_d and its
-                # observers at the measured rates. Here, not in the substep loop,
-                # where a per-row choice between two loads became a gather.
-                for k in range(3):
-                    w[(_C + 6 + 3 * k) * BLOCK + r] = ang[k]
-                    w[(_C + k) * BLOCK + r] = y[9 + k]
-                w[(_C + 15) * BLOCK + r] = 1.0
+            for k in range(3):
+                w[(_U + k) * BLOCK + r] = cmd[b, i, k]
         else:
-            thrust = cmd[b, i, 0]
+            w[_THRUST * BLOCK + r] = cmd[b, i, 0]
             for k in range(3):
                 w[(_CMD_TAU + k) * BLOCK + r] = cmd[b, i, 1 + k]
-        if enforce and (thrust < t_min or thrust > t_max):
-            thrust = min(t_max, max(t_min, thrust))
-            sat = 1.0
-        w[_THRUST * BLOCK + r] = thrust
-        w[_A_TRUE * BLOCK + r] = thrust / prm[P_MASS]
-        w[_A_NOM * BLOCK + r] = thrust / m_nom
-        w[_SAT * BLOCK + r] = sat
+        w[_MASS * BLOCK + r] = prm[P_MASS]
+        w[(_MASS + 1) * BLOCK + r] = prm[P_MASS_NOM]
         w[_PEAK_T * BLOCK + r] = 0.0
         w[_PEAK_TAU * BLOCK + r] = 0.0
         for k in range(3):
-            w[(_ANG + k) * BLOCK + r] = ang[k]
             w[(_ACC + k) * BLOCK + r] = 0.0
             w[(_TAU + k) * BLOCK + r] = 0.0
             arm_t = prm[P_MOMENT] if k == 2 else prm[P_ARM]
@@ -333,6 +315,39 @@ def _pack(
             w[(_JL_NOM + k) * BLOCK + r] = prm[P_J_NOM + k] / arm_n
             w[(_LJ_NOM + k) * BLOCK + r] = arm_n / prm[P_J_NOM + k]
             w[(_J + k) * BLOCK + r] = prm[P_J + k]
+    for r in range(BLOCK):  # (26) and the limits: a constant trip count, vectorised
+        thrust = w[_THRUST * BLOCK + r]
+        ang = (0.0, 0.0, psi_d)
+        if mode != MODE_THRUST_TORQUE:
+            thrust, phi_d, theta_d = laws.thrust_and_attitude(
+                w[_U * BLOCK + r],
+                w[(_U + 1) * BLOCK + r],
+                w[(_U + 2) * BLOCK + r],
+                w[(_MASS + 1) * BLOCK + r],
+                g,
+                head,
+            )
+            ang = (phi_d, theta_d, psi_d)
+            if mode == MODE_ACCEL:
+                # A new inner loop (flag 0): its differentiators start at Φ_d and
+                # its observers at the measured rates. Here, not in the substep
+                # loop, where a per-row choice between two loads became a gather.
+                new = w[(_C + 15) * BLOCK + r] == 0.0
+                for k in range(3):
+                    z, o = (_C + 6 + 3 * k) * BLOCK + r, (_C + k) * BLOCK + r
+                    w[z] = ang[k] if new else w[z]
+                    w[o] = w[(_X + 9 + k) * BLOCK + r] if new else w[o]
+                w[(_C + 15) * BLOCK + r] = 1.0
+        sat = 0.0
+        if enforce and (thrust < t_min or thrust > t_max):
+            thrust = min(t_max, max(t_min, thrust))
+            sat = 1.0
+        w[_THRUST * BLOCK + r] = thrust
+        w[_A_TRUE * BLOCK + r] = thrust / w[_MASS * BLOCK + r]
+        w[_A_NOM * BLOCK + r] = thrust / w[(_MASS + 1) * BLOCK + r]
+        w[_SAT * BLOCK + r] = sat
+        for k in range(3):
+            w[(_ANG + k) * BLOCK + r] = ang[k]
     # The disturbances' series, points at the stage times t + j·h/2 (_disturb).
     env, agent = ix[:BLOCK], ix[BLOCK:]
     at_p, at_a = _series_at(BLOCK, ps)

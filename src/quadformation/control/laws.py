@@ -122,7 +122,7 @@ def thrust_and_attitude(
         return 0.0, 0.0, 0.0
     ratio = (u_p * s - u_q * c) / norm
     ratio = min(1.0, max(-1.0, ratio))  # rounding only: |ratio| <= 1 by construction
-    return mass_nom * norm, math.asin(ratio), math.atan2(u_p * c + u_q * s, w)
+    return mass_nom * norm, vm.asin(ratio), vm.atan2(u_p * c + u_q * s, w)
 
 
 @inlined
