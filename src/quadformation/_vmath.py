@@ -153,6 +153,19 @@ _EXP = tuple(1.0 / math.factorial(n) for n in range(15))  # r^0 … r^14
 
 
 @inlined
+def _estrin12(c: tuple[float, ...], z: float, top: float) -> float:
+    """``Σ_{k<12} c[k]·z^k + top·z^12`` by Estrin's scheme: four levels of FMAs
+    instead of twelve (``top`` 0 for a series of 12 terms; 0·z^4 + q is q exactly)."""
+    z2 = z * z
+    z4 = z2 * z2
+    z8 = z4 * z4
+    q0 = fma(fma(c[3], z, c[2]), z2, fma(c[1], z, c[0]))
+    q1 = fma(fma(c[7], z, c[6]), z2, fma(c[5], z, c[4]))
+    q2 = fma(fma(c[11], z, c[10]), z2, fma(c[9], z, c[8]))
+    return fma(fma(top, z4, q2), z8, fma(q1, z4, q0))
+
+
+@inlined
 def _log_positive(x: float) -> tuple[float, float]:
     """ln x = e·LN2_HI + rest for finite x > 0 (denormals included); returns ``(e, rest)``.
 
@@ -169,15 +182,7 @@ def _log_positive(x: float) -> tuple[float, float]:
     f = m - 1.0
     s = f / (2.0 + f)
     z = s * s
-    # Estrin's scheme: the series in four levels of FMAs instead of eleven.
-    c = _LOG
-    z2 = z * z
-    z4 = z2 * z2
-    z8 = z4 * z4
-    q0 = fma(fma(c[3], z, c[2]), z2, fma(c[1], z, c[0]))
-    q1 = fma(fma(c[7], z, c[6]), z2, fma(c[5], z, c[4]))
-    q2 = fma(fma(c[11], z, c[10]), z2, fma(c[9], z, c[8]))
-    tail = fma(q2, z8, fma(q1, z4, q0))
+    tail = _estrin12(_LOG, z, 0.0)
     return e, fma(e, LN2_LO, fma(s * z, tail, 2.0 * s))
 
 
@@ -188,14 +193,8 @@ def _exp(y: float, y_lo: float) -> float:
     k = np.floor(y * INV_LN2 + 0.5)
     r = fma(-k, LN2_LO, fma(-k, LN2_HI, y) + y_lo)  # |r| <= ln2/2 + tiny
     c = _EXP
-    r2 = r * r
-    r4 = r2 * r2
-    r8 = r4 * r4
-    q0 = fma(fma(c[3], r, c[2]), r2, fma(c[1], r, c[0]))
-    q1 = fma(fma(c[7], r, c[6]), r2, fma(c[5], r, c[4]))
-    q2 = fma(fma(c[11], r, c[10]), r2, fma(c[9], r, c[8]))
-    q3 = fma(c[14], r2, fma(c[13], r, c[12]))
-    p = fma(fma(q3, r4, q2), r8, fma(q1, r4, q0))
+    q3 = fma(c[14], r * r, fma(c[13], r, c[12]))  # the terms r^12 … r^14, over r^12
+    p = _estrin12(c, r, q3)
     # 2^k as two normal factors, so that results in the denormal range round once.
     k1 = np.floor(0.5 * k)
     k2 = k - k1
@@ -225,8 +224,8 @@ def pow(x: float, a: float) -> float:
 PIO4 = 7.85398163397448278999e-01
 PIO4_LO = 3.06161699786838301793e-17
 # atan v = v + v·z·Σ_k (−1)^(k+1)/(2k+3)·z^k, z = v²; for |v| <= tan(atan(1/2)/2)
-# = 0.2361, z < 0.0558 and the terms past z^12 are below 2^-58 of v.
-_ATAN = tuple((-1.0) ** (k + 1) / (2 * k + 3) for k in range(13))  # z^0 … z^12
+# = 0.2361, z < 0.0558 and the terms past z^11 are below 2^-58 of v.
+_ATAN = tuple((-1.0) ** (k + 1) / (2 * k + 3) for k in range(12))  # z^0 … z^11
 
 
 @inlined
@@ -260,15 +259,7 @@ def atan2(y: float, x: float) -> float:
     # atan u = w + w·z·Σ, z = v² = w²/4.
     w = (u + u) / (1.0 + math.sqrt(fma(u, u, 1.0)))
     z = 0.25 * (w * w)
-    c = _ATAN
-    z2 = z * z
-    z4 = z2 * z2
-    z8 = z4 * z4
-    q0 = fma(fma(c[3], z, c[2]), z2, fma(c[1], z, c[0]))
-    q1 = fma(fma(c[7], z, c[6]), z2, fma(c[5], z, c[4]))
-    q2 = fma(fma(c[11], z, c[10]), z2, fma(c[9], z, c[8]))
-    q2 = fma(c[12], z4, q2)
-    a = fma(w * z, fma(q2, z8, fma(q1, z4, q0)), w)
+    a = fma(w * z, _estrin12(_ATAN, z, 0.0), w)
     base = m * PIO4  # exact but for m = 3, whose rounding error the FMA recovers
     base_lo = fma(m, PIO4, -base) + m * PIO4_LO
     r = base + fma(sigma, a, base_lo)
