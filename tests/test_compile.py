@@ -1,8 +1,12 @@
-"""How compiled code is built: the wide-vector attribute of the step kernel's block code."""
+"""How compiled code is built: the wide-vector attribute of the step kernel's block code,
+and a row loop that vectorises whichever caller compiles the shared helpers first."""
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 
 import llvmlite.binding as llvm
 import numpy as np
@@ -51,3 +55,37 @@ def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
     assert "prefer_wide_vectors" in source.co_names
     for copy in world._BLOCKS.values():
         assert copy.py_func.__code__ is source
+
+
+# Run in a fresh process with an empty numba cache: the expert compiles the shared
+# helpers first (thrust_torque mode: (26) and its atan2/asin in it), then an
+# uncached copy of the threaded block code is compiled and its IR inspected.
+_ORDER_PROBE = """
+import sys
+import numpy as np
+from numba import njit
+import quadformation as qf
+from quadformation import formation_v0, world
+env = formation_v0.parallel_env(scenario="paper", action_mode="thrust_torque")
+obs, _ = env.reset(seed=0)
+qf.ExpertPolicy(env)(obs)
+core = qf.make_vec_core("paper", num_envs=1)
+core.reset(seed=0)
+command = core.actions.to_physical(np.zeros((1, 3, 3)))
+args = world.kernel_args(core.state, core.scenario, command, core._gains, core._limits)
+blocks = world.block_kernel(core.mode, core._gains, True)
+options = {k: v for k, v in blocks.targetoptions.items() if k not in ("cache", "nopython")}
+fresh = njit(**options)(blocks.py_func)
+fresh(0, 1, *args)
+ir = fresh.inspect_llvm(fresh.signatures[0])
+print(ir.count("@llvm.fma.v"), ir.count("@llvm.fma.f64"))
+"""
+
+
+def test_the_row_loop_is_vectorised_whoever_compiles_the_helpers_first(tmp_path) -> None:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run(
+        [sys.executable, "-c", _ORDER_PROBE], env=env, capture_output=True, text=True, check=True
+    )
+    packed, scalar = (int(v) for v in out.stdout.split()[-2:])
+    assert packed > scalar  # the row loop's FMAs are packed, not scalar

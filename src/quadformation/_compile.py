@@ -51,7 +51,14 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
 # 10 s this way. ``fastmath={"contract"}`` as in the kernel's block code: LLVM may
 # fuse a·b + c into one FMA (one rounding instead of two), which it does for the
 # helpers' other callers too (the expert policy, the open-loop integrator).
-inlined = njit(cache=True, forceinline=True, fastmath={"contract"})
+# error_model="numpy" here and on every function that calls the helpers (the
+# kernel's block code, the expert, dynamics' open-loop integrator, the
+# disturbance batch): numba compiles a helper once per signature and process,
+# and the first caller's error model decides whether its divisions carry
+# Python's zero-division checks. When the expert (then "python") compiled the
+# helpers first, the step kernel inlined those branches and its row loop stayed
+# scalar: 30-40 ms against 7.6-8.8 ms for the threaded copy at B = 4096 x 3.
+inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model="numpy")
 
 
 # LLVM's tuning for Intel's AVX-512 cores (this machine's Emerald Rapids among

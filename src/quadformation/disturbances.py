@@ -391,7 +391,7 @@ def series_points(
                         w[np.uint64(out + m * stride + k * width + r)] += steps[b, i, s, 1 + k]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
 def _channel_batch(
     bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, t: FloatArray, out: FloatArray
 ) -> None:

@@ -154,7 +154,7 @@ def substep(
 _NO_DIST = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
 def _integrate_open_loop(
     x: FloatArray,
     thrust: FloatArray,

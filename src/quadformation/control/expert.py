@@ -31,7 +31,7 @@ from .gains import Gains
 EXPERT_STATE_DIM = 28
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
 def _expert_kernel(
     obs,
     state,
