@@ -61,7 +61,6 @@ def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
 # helpers first (thrust_torque mode: (26) and its atan2/asin in it), then an
 # uncached copy of the threaded block code is compiled and its IR inspected.
 _ORDER_PROBE = """
-import sys
 import numpy as np
 from numba import njit
 import quadformation as qf

@@ -57,7 +57,7 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
 # and the first caller's error model decides whether its divisions carry
 # Python's zero-division checks. When the expert (then "python") compiled the
 # helpers first, the step kernel inlined those branches and its row loop stayed
-# scalar: 30-40 ms against 7.6-8.8 ms for the threaded copy at B = 4096 x 3.
+# scalar: 29-40 ms against 7.6-8.8 ms for the threaded copy at B = 4096 x 3.
 inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model="numpy")
 
 
