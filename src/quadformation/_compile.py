@@ -59,6 +59,9 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
 # helpers first, the step kernel inlined those branches and its row loop stayed
 # scalar: 29-40 ms against 7.6-8.8 ms for the threaded copy at B = 4096 x 3.
 inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model="numpy")
+# The decorator of a plain compiled function that calls the helpers (the block
+# code's copies add their own options to the same error model).
+calls_helpers = njit(cache=True, error_model="numpy")
 
 
 # LLVM's tuning for Intel's AVX-512 cores (this machine's Emerald Rapids among

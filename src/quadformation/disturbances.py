@@ -24,10 +24,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from . import _vmath as vm
-from ._compile import inlined
+from ._compile import calls_helpers, inlined
 from ._types import FloatArray
 
 ATTITUDE_UNITS = ("angular_acceleration", "torque")
@@ -391,7 +390,7 @@ def series_points(
                         w[np.uint64(out + m * stride + k * width + r)] += steps[b, i, s, 1 + k]
 
 
-@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
+@calls_helpers
 def _channel_batch(
     bias: FloatArray, sinusoids: FloatArray, steps: FloatArray, t: FloatArray, out: FloatArray
 ) -> None:

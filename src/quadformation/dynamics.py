@@ -20,10 +20,9 @@ these functions (``disturbances.ATTITUDE_UNITS``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from . import _vmath as vm
-from ._compile import inlined
+from ._compile import calls_helpers, inlined
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -154,7 +153,7 @@ def substep(
 _NO_DIST = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
+@calls_helpers
 def _integrate_open_loop(
     x: FloatArray,
     thrust: FloatArray,

@@ -20,8 +20,8 @@ own row.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .._compile import calls_helpers
 from .._types import Float32Array
 from . import laws
 from .gains import Gains
@@ -31,7 +31,7 @@ from .gains import Gains
 EXPERT_STATE_DIM = 28
 
 
-@njit(cache=True, error_model="numpy")  # as every caller of the helpers (_compile)
+@calls_helpers
 def _expert_kernel(
     obs,
     state,
