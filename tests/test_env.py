@@ -164,6 +164,29 @@ def test_crash_terminates_with_reason() -> None:
     assert env.agents == []
 
 
+@pytest.mark.parametrize("num_envs", [2, 80])  # the serial and the threaded observer
+def test_a_diverged_plant_is_observed_as_zeros_and_terminated(num_envs: int) -> None:
+    core = qf.make_vec_core("paper", num_envs=num_envs)
+    core.reset(seed=0)
+    clean = core.observe()
+    core.state.x[1, 0, 3] = np.nan  # agent 0's x velocity in env 1
+    core.state.x[1, 2, 0] = 1e39  # agent 2's x: finite in float64, past float32's range
+    obs = core.observe()
+    assert np.all(np.isfinite(obs))
+    parts = core.layout.split(obs)
+    assert parts["own_velocity"][1, 0, 0] == 0.0
+    slots = core.scenario.topology.mask[2]
+    assert slots.any() and np.all(parts["neighbours"][1, 2, slots, 2] == 0.0)  # p_2 - p_j
+    # every other env is untouched, and in env 1 an entry either kept its value or is 0
+    others = np.arange(num_envs) != 1
+    assert np.array_equal(obs[others], clean[others])
+    changed = obs[1] != clean[1]
+    assert changed.any() and np.all(obs[1][changed] == 0.0)
+    obs, _, term, _, info = core.step(np.zeros((num_envs, 3, 3), np.float32))
+    assert np.all(np.isfinite(obs)) and term[1] and info["crash_reason"][1] == 1
+    assert not term[others].any()
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_expert_solves_paper_through_env(mode: str) -> None:
     env = formation_v0.parallel_env(scenario="paper", action_mode=mode)

@@ -23,6 +23,7 @@ errors, attitude std on angles, rate std on rates.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -129,6 +130,7 @@ def _observe(
     K = neighbors.shape[1]
     A = prev.shape[2]
     base_n = 22 + A
+    size = out.shape[2]
     for b in prange(nb):
         for i in range(na):
             o = out[b, i]
@@ -169,6 +171,13 @@ def _observe(
                     o[ab + k] = y[k]
                     o[ab + 3 + k] = pd[b, k]
                     o[ab + 6 + k] = vd[b, k]
+            # A diverged plant (NaN or inf in the state, or a value past float32's
+            # range) gives 0 here: the env terminates it (reason "non_finite"), and
+            # learners' buffers stay finite. In this pass, not in a second one over
+            # the whole batch.
+            for k in range(size):
+                if not math.isfinite(o[k]):
+                    o[k] = 0.0
 
 
 # Serial and threaded builds, the threaded one for batches of PARALLEL_BATCH envs
@@ -177,7 +186,7 @@ _OBSERVE = serial_and_threaded(_observe)
 
 
 class Observer:
-    """Builds observations for a scenario and layout into a reused float32 buffer."""
+    """Builds observations for a scenario and layout (a new float32 array per call)."""
 
     def __init__(self, scenario: Scenario, layout: ObsLayout) -> None:
         topo = scenario.topology
@@ -201,7 +210,8 @@ class Observer:
         rngs: Sequence[np.random.Generator] | None = None,
         reference: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> Float32Array:
-        """Observations (B, n, size) float32 for plant state ``x`` at times ``t``.
+        """Observations (B, n, size) float32 for plant state ``x`` at times ``t``; every
+        entry finite (a non-finite one, as a diverged plant gives, is 0).
 
         ``reference`` is χ_d(t), χ̇_d(t), χ̈_d(t) if the caller has evaluated it.
         """
@@ -228,4 +238,6 @@ class Observer:
                 raise ValueError("this scenario has sensor noise: pass the envs' generators")
             draws = np.stack([rng.standard_normal(out.shape[1:]) for rng in rngs])
             out += (self._noise * draws).astype(np.float32)
+            # Noise is finite, but float32 can overflow near its limit.
+            np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out

@@ -151,11 +151,7 @@ class FormationCore:
         else:
             rngs = [self.rngs[r] for r in rows]
             obs = self.observer(s.x[rows], s.t[rows], s.u_real[rows], self.prev_action[rows], rngs)
-        if not np.all(np.isfinite(obs)):
-            # A diverged plant: the env terminates it (reason "non_finite"); the
-            # observation keeps learners' buffers finite.
-            np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        return obs
+        return obs  # finite: the observer gives 0 for a diverged plant's entries
 
     def _require(self) -> world.WorldState:
         if self.state is None:
