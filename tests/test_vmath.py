@@ -147,6 +147,37 @@ def test_a_loop_over_pow_compiles_to_simd_without_library_calls() -> None:
     assert "@llvm.pow" not in ir and "@pow" not in ir
 
 
+@njit(error_model="numpy")
+def _scale(p, k, out):  # pragma: no cover - compiled
+    for i in range(p.shape[0]):
+        out[0, i] = vm._times_pow2_bits(p[i], k[i])
+        out[1, i] = vm._times_pow2_scalef(p[i], k[i])
+
+
+def test_both_ways_of_scaling_by_a_power_of_two_round_once_and_agree() -> None:
+    """exp's last step, p·2^k: the two-factor product and llvm.ldexp (VSCALEFPD where
+    the CPU has AVX-512, a C library call elsewhere) are both numpy's ldexp, denormal
+    results, overflow and underflow included, so the choice moves no result."""
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.7, 1.42, 40_000)
+    k = np.concatenate([rng.integers(-2040, 2041, 20_000), rng.integers(-1080, -1018, 20_000)])
+    out = np.empty((2, p.size))
+    _scale(p, k.astype(np.float64), out)
+    with np.errstate(over="ignore", under="ignore"):
+        want = np.ldexp(p, k)
+    assert np.array_equal(out[0], want) and np.array_equal(out[1], want)
+    assert np.count_nonzero((want > 0) & (want < np.finfo(float).tiny)) > 1000  # denormals
+    assert np.isinf(want).any() and (want == 0).any()
+
+
+def test_the_kernel_uses_ldexp_only_where_it_is_one_instruction() -> None:
+    assert vm._times_pow2 is (vm._times_pow2_scalef if vm.TARGET_AVX512 else vm._times_pow2_bits)
+    _run_pow(np.ones(8), np.ones(8))
+    asm = _pow.inspect_asm(_pow.signatures[0])
+    assert ("vscalefpd" in asm) == vm.TARGET_AVX512
+    assert "ldexp" not in asm  # no library call either way
+
+
 @njit
 def _fma_error(a, b):  # pragma: no cover - compiled
     p = a * b

@@ -64,6 +64,21 @@ inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model=
 calls_helpers = njit(cache=True, error_model="numpy")
 
 
+def _targets_avx512() -> bool:
+    """Whether numba compiles for a CPU with AVX-512F: its target features are the
+    host's (``NUMBA_CPU_FEATURES`` overrides them), as numba's JIT codegen takes them."""
+    from numba.core import config
+    from numba.core.codegen import get_host_cpu_features
+
+    features = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+    return "+avx512f" in features.split(",")
+
+
+# numba's cache is kept per target CPU and features, so code chosen by this flag at
+# import is never loaded for another target.
+TARGET_AVX512 = _targets_avx512()
+
+
 # LLVM's tuning for Intel's AVX-512 cores (this machine's Emerald Rapids among
 # them) prefers 256-bit vectors, so numba's loops there use half the register width.
 # The function attribute "prefer-vector-width" (clang's -mprefer-vector-width,

@@ -22,7 +22,9 @@ attitude law calls it twice per axis and substep; the C library's pow is a
 call LLVM cannot vectorise, so it ran lane by lane inside the vectorised row
 loop. Accuracy (``tests/test_vmath.py``, against numpy): within 3 ulps over
 10^-310 .. 10^300, within 2 ulps for the arguments the controllers meet; glibc's
-is within 1.
+is within 1. Its last step, the product by 2^k, is one VSCALEFPD where numba
+compiles for AVX-512 (``_compile.TARGET_AVX512``) and two products of factors
+built from bits elsewhere: the same result bit for bit.
 
 :func:`atan2` and :func:`asin` are for the per-period conversion of the
 virtual control into a desired attitude, (26), which runs once per agent and
@@ -43,7 +45,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from ._compile import inlined
+from ._compile import TARGET_AVX512, inlined
 
 # π/2 in three parts for Cody-Waite reduction: HI and MID hold 31 and 32
 # significant bits, so k·HI and k·MID are exact for |k| < 2^20, and the three sum
@@ -121,6 +123,21 @@ def _from_bits(typingctx, n):  # pragma: no cover - compiled
 
 
 @intrinsic
+def _ldexp(typingctx, x, n):  # pragma: no cover - compiled
+    """``x·2^n`` rounded once (LLVM's ``llvm.ldexp``, for an int32 ``n``). With AVX-512
+    one instruction, VSCALEFPD, in a vectorised loop too; without, a C library call."""
+    if x != types.float64 or n != types.int32:
+        return None
+
+    def codegen(context, builder, signature, args):
+        d, i = ir.DoubleType(), ir.IntType(32)
+        fn = builder.module.declare_intrinsic("llvm.ldexp", [d, i], ir.FunctionType(d, [d, i]))
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.int32), codegen
+
+
+@intrinsic
 def fma(typingctx, a, b, c):  # pragma: no cover - compiled
     """``a·b + c`` with one rounding (LLVM's ``llvm.fma``: the FMA instruction where
     the CPU has one), whatever the caller's fastmath flags."""
@@ -187,6 +204,27 @@ def _log_positive(x: float) -> tuple[float, float]:
 
 
 @inlined
+def _times_pow2_bits(p: float, k: float) -> float:
+    """``p·2^k`` for p in [0.5, 2] and an integral |k| <= 2040 (_exp's is <= 2020),
+    rounded once: 2^k as two normal factors built from their bits, so that a result in
+    the denormal range rounds only at the second product."""
+    k1 = np.floor(0.5 * k)
+    k2 = k - k1
+    return p * _from_bits((int(k1) + 1023) << 52) * _from_bits((int(k2) + 1023) << 52)
+
+
+@inlined
+def _times_pow2_scalef(p: float, k: float) -> float:
+    """:func:`_times_pow2_bits` in one instruction where the CPU has AVX-512 (VSCALEFPD
+    rounds once too, so the two agree bit for bit), in place of about six."""
+    return _ldexp(p, np.int32(k))
+
+
+# Without AVX-512, llvm.ldexp would be a library call and keep the loop scalar.
+_times_pow2 = _times_pow2_scalef if TARGET_AVX512 else _times_pow2_bits
+
+
+@inlined
 def _exp(y: float, y_lo: float) -> float:
     """e^(y + y_lo) for finite y, |y_lo| <= 1e-15·|y| (0 below about −745, inf above 709.8)."""
     y = min(1400.0, max(-1400.0, y))  # beyond both the result is 0 or inf anyway
@@ -194,11 +232,7 @@ def _exp(y: float, y_lo: float) -> float:
     r = fma(-k, LN2_LO, fma(-k, LN2_HI, y) + y_lo)  # |r| <= ln2/2 + tiny
     c = _EXP
     q3 = fma(c[14], r * r, fma(c[13], r, c[12]))  # the terms r^12 … r^14, over r^12
-    p = _estrin12(c, r, q3)
-    # 2^k as two normal factors, so that results in the denormal range round once.
-    k1 = np.floor(0.5 * k)
-    k2 = k - k1
-    return p * _from_bits((int(k1) + 1023) << 52) * _from_bits((int(k2) + 1023) << 52)
+    return _times_pow2(_estrin12(c, r, q3), k)
 
 
 @inlined
