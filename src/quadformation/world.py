@@ -268,7 +268,8 @@ _DIST = _J + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
 _E = _DIST + 3 * N_CHANNELS  # thrust axis at the end of the period, 3
 _U = _E + 3  # the period's command u (acceleration modes), 3
 _MASS = _U + 3  # true and nominal mass, 2
-N_FIELDS = _MASS + 2  # then the two channels' series states (disturbances.series_start)
+_SIG = _MASS + 2  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
+N_FIELDS = _SIG + 6  # then the two channels' series states (disturbances.series_start)
 
 
 @inlined
@@ -375,23 +376,22 @@ def _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at):
 
 @njit(cache=True, inline="always")
 def _axis_torque(
-    mode, ang_d, ang, rate, z, what, dhat, cmd_tau, jl_nom, lj_nom, h, a_p, a_d, beta1,
-    beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, lim,
+    mode, acc_d, sig_ang, sig_rate, rate, what, dhat, cmd_tau, jl_nom, lj_nom, h, a_p, a_d,
+    rho1, rho2, use_obs, enforce, lim,
 ):  # fmt: skip
     """One axis of the inner loop for one substep, on scalars.
 
-    Acceleration mode: differentiator, (32), the limit, then observer (30) fed
-    the applied τ; thrust_torque mode: the commanded τ, limited; ideal mode: 0.
-    ``z`` is the differentiator state, ``(what, dhat)`` the observer's. Returns
-    ``(τ, clipped, z, what, dhat)``. (Arrays stay out of this function: numba
-    would reference-count them on every call, and those calls keep LLVM from
-    vectorising the loop around it.)
+    Acceleration mode: (32) from its two powers (``_powers``) and the
+    differentiator's ``acc_d``, the limit, then observer (30) fed the applied τ;
+    thrust_torque mode: the commanded τ, limited; ideal mode: 0. ``(what, dhat)``
+    is the observer's state. Returns ``(τ, clipped, what, dhat)``. (Arrays stay
+    out of this function: numba would reference-count them on every call, and
+    those calls keep LLVM from vectorising the loop around it.)
     """
     tau = 0.0
     if mode == MODE_ACCEL:
-        z = laws.differentiate(z[0], z[1], z[2], ang_d, deriv, lip, omega, h)
-        alpha = laws.attitude_law(
-            ang_d, z[1], z[2], ang, rate, dhat if use_obs else 0.0, a_p, a_d, beta1, beta2
+        alpha = laws.attitude_law_of_powers(
+            acc_d, sig_ang, sig_rate, dhat if use_obs else 0.0, a_p, a_d
         )
         tau = jl_nom * alpha  # (32)
     elif mode == MODE_THRUST_TORQUE:
@@ -401,7 +401,37 @@ def _axis_torque(
         tau = min(lim, max(-lim, tau))
     if mode == MODE_ACCEL:  # (30) with the torque actually applied
         what, dhat = laws.observer_step(what, dhat, rate, lj_nom * tau, rho1, rho2, h)
-    return tau, clipped, z, what, dhat
+    return tau, clipped, what, dhat
+
+
+@njit(cache=True, inline="always")
+def _attitude_errors(BLOCK, w, deriv, lip, omega, h):
+    """Acceleration mode, first part of a substep: each axis's differentiator of Φ_d
+    advanced, and (32)'s two arguments of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``."""
+    for r in range(BLOCK):
+        for k in range(3):
+            zi = (_C + 6 + 3 * k) * BLOCK + r
+            ang_d = w[(_ANG + k) * BLOCK + r]
+            z = laws.differentiate(
+                w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, deriv, lip, omega, h
+            )
+            w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK] = z[0], z[1], z[2]
+            w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
+            w[(_SIG + 3 + k) * BLOCK + r] = z[1] - w[(_X + 9 + k) * BLOCK + r]
+
+
+@njit(cache=True, inline="always")
+def _powers(BLOCK, w, beta1, beta2):
+    """(32)'s powers, in place of their arguments: sig^β1 of the angle errors and
+    sig^β2 of the rate errors.
+
+    One flat loop of 6·BLOCK values, apart from the row loop: there, the six
+    powers in flight at once (two per axis) competed for the vector registers
+    with the rest of the row's state (moves to memory and back). Apart, the row
+    loop has about half the instructions, and a step runs a few per cent faster
+    (docs/performance.md); the results are the same bit for bit."""
+    for j in range(6 * BLOCK):
+        w[_SIG * BLOCK + j] = laws.sig(w[_SIG * BLOCK + j], beta1 if j < 3 * BLOCK else beta2)
 
 
 @njit(cache=True, inline="always")
@@ -413,8 +443,13 @@ def _advance_block(
 
     The stage-time disturbances are in ``w``'s ``_DIST`` fields. Straight-line
     code over one row (its branches can become selects), with a constant trip
-    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``).
+    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``); in
+    acceleration mode the differentiators and (32)'s powers come first, in loops
+    of their own.
     """
+    if mode == MODE_ACCEL:
+        _attitude_errors(BLOCK, w, deriv, lip, omega, h)
+        _powers(BLOCK, w, beta1, beta2)
     for r in range(BLOCK):
         y = (
             w[(_X + 0) * BLOCK + r],
@@ -436,72 +471,51 @@ def _advance_block(
                 w[(_ANG + 0) * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r],
                 0.0, 0.0, 0.0,
             )  # fmt: skip
-        tau0, clip0, z0, what0, dhat0 = _axis_torque(
+        tau0, clip0, what0, dhat0 = _axis_torque(
             mode,
-            w[(_ANG + 0) * BLOCK + r],
-            y[6],
+            w[(_C + 8) * BLOCK + r],
+            w[(_SIG + 0) * BLOCK + r],
+            w[(_SIG + 3) * BLOCK + r],
             y[9],
-            (
-                w[(_C + 6) * BLOCK + r],
-                w[(_C + 7) * BLOCK + r],
-                w[(_C + 8) * BLOCK + r],
-            ),
             w[(_C + 0) * BLOCK + r],
             w[(_C + 3) * BLOCK + r],
             w[(_CMD_TAU + 0) * BLOCK + r],
             w[(_JL_NOM + 0) * BLOCK + r],
             w[(_LJ_NOM + 0) * BLOCK + r],
-            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[0],
+            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[0],
         )  # fmt: skip
-        tau1, clip1, z1, what1, dhat1 = _axis_torque(
+        tau1, clip1, what1, dhat1 = _axis_torque(
             mode,
-            w[(_ANG + 1) * BLOCK + r],
-            y[7],
+            w[(_C + 11) * BLOCK + r],
+            w[(_SIG + 1) * BLOCK + r],
+            w[(_SIG + 4) * BLOCK + r],
             y[10],
-            (
-                w[(_C + 9) * BLOCK + r],
-                w[(_C + 10) * BLOCK + r],
-                w[(_C + 11) * BLOCK + r],
-            ),
             w[(_C + 1) * BLOCK + r],
             w[(_C + 4) * BLOCK + r],
             w[(_CMD_TAU + 1) * BLOCK + r],
             w[(_JL_NOM + 1) * BLOCK + r],
             w[(_LJ_NOM + 1) * BLOCK + r],
-            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[1],
+            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[1],
         )  # fmt: skip
-        tau2, clip2, z2, what2, dhat2 = _axis_torque(
+        tau2, clip2, what2, dhat2 = _axis_torque(
             mode,
-            w[(_ANG + 2) * BLOCK + r],
-            y[8],
+            w[(_C + 14) * BLOCK + r],
+            w[(_SIG + 2) * BLOCK + r],
+            w[(_SIG + 5) * BLOCK + r],
             y[11],
-            (
-                w[(_C + 12) * BLOCK + r],
-                w[(_C + 13) * BLOCK + r],
-                w[(_C + 14) * BLOCK + r],
-            ),
             w[(_C + 2) * BLOCK + r],
             w[(_C + 5) * BLOCK + r],
             w[(_CMD_TAU + 2) * BLOCK + r],
             w[(_JL_NOM + 2) * BLOCK + r],
             w[(_LJ_NOM + 2) * BLOCK + r],
-            h, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max[2],
+            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[2],
         )  # fmt: skip
-        w[(_C + 6) * BLOCK + r] = z0[0]
-        w[(_C + 7) * BLOCK + r] = z0[1]
-        w[(_C + 8) * BLOCK + r] = z0[2]
         w[(_C + 0) * BLOCK + r] = what0
         w[(_C + 3) * BLOCK + r] = dhat0
         w[(_TAU + 0) * BLOCK + r] = tau0
-        w[(_C + 9) * BLOCK + r] = z1[0]
-        w[(_C + 10) * BLOCK + r] = z1[1]
-        w[(_C + 11) * BLOCK + r] = z1[2]
         w[(_C + 1) * BLOCK + r] = what1
         w[(_C + 4) * BLOCK + r] = dhat1
         w[(_TAU + 1) * BLOCK + r] = tau1
-        w[(_C + 12) * BLOCK + r] = z2[0]
-        w[(_C + 13) * BLOCK + r] = z2[1]
-        w[(_C + 14) * BLOCK + r] = z2[2]
         w[(_C + 2) * BLOCK + r] = what2
         w[(_C + 5) * BLOCK + r] = dhat2
         w[(_TAU + 2) * BLOCK + r] = tau2

@@ -143,7 +143,19 @@ def attitude_law(
     ``α = ang_d'' + a_p·sig^{β1}(ang_d − ang) + a_d·sig^{β2}(ang_d' − ang') − d̂'``;
     the torque is ``τ = J°/l°·α`` (``J°/c°·α`` for yaw), applied by the caller.
     """
-    return acc_d + a_p * sig(ang_d - ang, beta1) + a_d * sig(rate_d - rate, beta2) - dhat
+    return attitude_law_of_powers(
+        acc_d, sig(ang_d - ang, beta1), sig(rate_d - rate, beta2), dhat, a_p, a_d
+    )
+
+
+@inlined
+def attitude_law_of_powers(
+    acc_d: float, sig_ang: float, sig_rate: float, dhat: float, a_p: float, a_d: float
+) -> float:
+    """:func:`attitude_law` from its two powers ``sig^{β1}(ang_d − ang)`` and
+    ``sig^{β2}(ang_d' − ang')``, for a caller that evaluates them apart (the world
+    kernel, in a loop of their own)."""
+    return acc_d + a_p * sig_ang + a_d * sig_rate - dhat
 
 
 @inlined
