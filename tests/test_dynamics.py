@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 
 from quadformation import dynamics, load_scenario, world
 from quadformation._types import N_PARAMS, P_ARM, P_J, P_MASS, P_MOMENT, STATE_DIM
@@ -95,6 +96,62 @@ def _order(integrator: str, steps: list[float]) -> float:
     return float(np.polyfit(np.log(steps), np.log(err), 1)[0])
 
 
+@njit(error_model="numpy")
+def _one_substep(x, wu, d, h, near, out, turns):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        y = (x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5],
+             x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10], x[i, 11])  # fmt: skip
+        u = (wu[i, 0], wu[i, 1], wu[i, 2])
+        dd = (d[i, 0], d[i, 1], d[i, 2], d[i, 3], d[i, 4], d[i, 5])
+        axis = dynamics.thrust_direction(y[6], y[7], y[8])
+        y = dynamics.substep(y, axis, 12.0, u, dd, dd, dd, G, h, dynamics.RK4, near)
+        for k in range(12):
+            out[i, k] = y[k]
+        t = dynamics.stage_turns(
+            (x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5],
+             x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10], x[i, 11]), u, dd, dd, h,
+        )  # fmt: skip
+        for k in range(3):
+            turns[i, k] = t[k]
+
+
+def _substeps(rate: float, near: bool, n: int = 20_000) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1.0, 1.0, (n, STATE_DIM))
+    x[:, 6:9] = rng.uniform(-3.0, 3.0, (n, 3))
+    x[:, 9:12] = rng.uniform(-rate, rate, (n, 3))
+    wu = rng.uniform(-200.0, 200.0, (n, 3))
+    d = rng.uniform(-20.0, 20.0, (n, 6))
+    out, turns = np.empty((n, STATE_DIM)), np.empty((n, 3))
+    _one_substep(x, wu, d, 1e-3, near, out, turns)
+    return x, wu, d, out, turns
+
+
+def test_stage_turns_bound_the_turns_of_rk4s_stages() -> None:
+    x, wu, d, _, turns = _substeps(rate=80.0, near=False)
+    h, w, a = 1e-3, x[:, 9:12], wu + d[:, 3:6]  # d is the same at every stage here
+    w2 = w + 0.5 * h * a
+    w3 = w2  # Φ̇ + (h/2)·α at the second and third stage: α is the same at t and t + h/2 here
+    stages = np.stack([0.5 * h * w, 0.5 * h * w2, h * w3])  # each stage angle minus y's
+    assert np.all(np.abs(stages).max(axis=0) <= turns * (1 + 1e-12))
+    assert (turns <= 0.0625).mean() > 0.5 and (turns > 0.0625).any()  # both kinds met
+
+
+def test_small_turns_give_the_same_substep_to_rounding() -> None:
+    """near=True (the stages' trigonometry by _vmath.turned) against near=False (sincos),
+    for states whose turns are within SMALL_TURN, and a measurable gap past it."""
+    _, _, _, exact, turns = _substeps(rate=40.0, near=False)
+    _, _, _, near, _ = _substeps(rate=40.0, near=True)
+    small = (turns <= 0.0625).all(axis=1)
+    assert small.mean() > 0.99
+    gap = np.abs(near - exact)[small]
+    assert gap.max() <= 4e-15 and gap.max() > 0  # two routes, the same result
+    _, _, _, exact, turns = _substeps(rate=3000.0, near=False)  # turns up to 3 rad
+    _, _, _, near, _ = _substeps(rate=3000.0, near=True)
+    big = (turns > 1.0).any(axis=1)
+    assert np.abs(near - exact)[big].max() > 1e-8  # why the kernel checks the turns
+
+
 def test_rk4_is_fourth_order() -> None:
     slope = _order("rk4", [0.1, 0.05, 0.025, 0.0125])
     assert 3.6 <= slope <= 4.4, slope
@@ -168,6 +225,35 @@ def test_batch_of_one_equals_row_of_batch(mode: str, batch: int, derivative: str
     assert not np.array_equal(big.x[0], big.x[k])  # the envs really differ
     for name in ("x", "t", "ctrl", "u_real", "lumped_position", "lumped_attitude", "applied"):
         assert np.array_equal(getattr(big, name)[k], getattr(one, name)[0]), name
+
+
+def test_a_fast_spin_takes_sincos_and_leaves_the_other_rows_of_its_block_alone() -> None:
+    """One agent rolling at 3000 rad/s (3 rad per substep, far past SMALL_TURN) in a
+    threaded batch: its row gives what RK4 with sincos gives (the open-loop
+    integrator, the same bit for bit without disturbances), and every env, the
+    spinning one included, steps exactly as it does alone."""
+    sc = load_scenario("paper", disturbance={"position": [], "attitude": []})
+    batch = world.PARALLEL_BATCH + 16
+    big = world.reset(sc, world.generators(0, batch))
+    big.x[1, 0, 9] = 3000.0
+    x0 = big.x.copy()
+    alone = [_row(big, k) for k in (0, 1, 2)]  # env 0's rows share a block with env 1's
+    cmd = np.zeros((batch, sc.n_agents, 4))
+    cmd[..., 0] = sc.vehicle.hover_thrust
+    world.step(big, sc, cmd, mode="thrust_torque")
+    one_agent = (slice(1, 2), slice(0, 1))
+    ref = _run(
+        x0[one_agent].copy(),
+        cmd[one_agent][..., 0].copy(),
+        cmd[one_agent][..., 1:].copy(),
+        big.params[one_agent].copy(),
+        h=sc.time.physics_step,
+        n_steps=sc.time.substeps,
+    )
+    assert np.array_equal(big.x[1, 0], ref[0, 0])
+    for k, one in zip((0, 1, 2), alone, strict=True):
+        world.step(one, sc, np.ascontiguousarray(cmd[k : k + 1]), mode="thrust_torque")
+        assert np.array_equal(big.x[k], one.x[0]), k
 
 
 def test_bad_integrator_name_raises() -> None:

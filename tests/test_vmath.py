@@ -148,6 +148,34 @@ def test_a_loop_over_pow_compiles_to_simd_without_library_calls() -> None:
 
 
 @njit(error_model="numpy")
+def _turn(x, d, out):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        out[0, i], out[1, i] = vm.turned(vm.sincos(x[i]), d[i])
+
+
+def test_turned_is_the_sincos_of_the_turned_angle() -> None:
+    """The RK4 stages' trigonometry: from (sin x, cos x) and a turn |d| <= SMALL_TURN
+    that is exact (y − x for two floats, as the kernel's stage angles give it)."""
+    rng = np.random.default_rng(4)
+    for span in (0.1, 4.0, 100.0):
+        x = rng.uniform(-span, span, 100_000)
+        y = x + rng.uniform(-vm.SMALL_TURN, vm.SMALL_TURN, x.size)
+        d = y - x
+        assert np.array_equal(x + d, y)
+        out = np.empty((2, x.size))
+        _turn(x, d, out)
+        np.testing.assert_allclose(out[0], np.sin(y), rtol=0, atol=2.3e-16)
+        np.testing.assert_allclose(out[1], np.cos(y), rtol=0, atol=2.3e-16)
+
+
+def test_the_small_turn_series_stop_where_their_terms_are_negligible() -> None:
+    d = vm.SMALL_TURN
+    assert d**11 / math.factorial(11) < 2.6e-19 and d**10 / math.factorial(10) < 2.6e-19
+    assert vm._SIN_SMALL[-1] == -1 / 6 and vm._COSM1_SMALL[-1] == -1 / 2
+    assert len(vm._SIN_SMALL) == 4 and len(vm._COSM1_SMALL) == 4  # to d^9 and d^8
+
+
+@njit(error_model="numpy")
 def _scale(p, k, out):  # pragma: no cover - compiled
     for i in range(p.shape[0]):
         out[0, i] = vm._times_pow2_bits(p[i], k[i])

@@ -92,6 +92,27 @@ def sincos(x: float) -> tuple[float, float]:
     return sn, cs
 
 
+# sin d and cos d − 1 for |d| <= SMALL_TURN by their Taylor series, plain 1/n!
+# coefficients: the terms past d^9 and d^8 are below 2.6e-19 there.
+SMALL_TURN = 0.0625
+_SIN_SMALL = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(4, 0, -1))  # d^9 … d^3
+_COSM1_SMALL = tuple((-1.0) ** k / math.factorial(2 * k) for k in range(4, 0, -1))  # d^8 … d^2
+
+
+@inlined
+def turned(sc: tuple[float, float], d: float) -> tuple[float, float]:
+    """``(sin(x + d), cos(x + d))`` from ``sc = (sin x, cos x)`` and a small turn
+    ``|d| <= SMALL_TURN`` (not checked; the caller bounds d): the angle-sum
+    formulas with sin d and cos d − 1 by short series, no range reduction.
+    Within 2.3e-16 of :func:`sincos` of the sum wherever sc is accurate
+    (``tests/test_vmath.py``), at about a third of its cost."""
+    z = d * d
+    sd = d + d * z * _horner(_SIN_SMALL, z)
+    cm1 = z * _horner(_COSM1_SMALL, z)  # cos d − 1, kept apart: no rounding of 1 + ·
+    s, c = sc
+    return s + (s * cm1 + c * sd), c + (c * cm1 - s * sd)
+
+
 @inlined
 def sin(x: float) -> float:
     """sin x (see :func:`sincos`)."""

@@ -44,12 +44,37 @@ INTEGRATORS = {"rk4": RK4, "semi_implicit_euler": SEMI_IMPLICIT_EULER}
 
 
 @inlined
+def _axis(
+    sc_phi: tuple[float, float], sc_theta: tuple[float, float], sc_psi: tuple[float, float]
+) -> Vec3:
+    """The thrust axis of (2) from the (sin, cos) pairs of φ, θ, ψ."""
+    sf, cf = sc_phi
+    st, ct = sc_theta
+    sp, cp = sc_psi
+    return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+
+
+@inlined
 def thrust_direction(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
     """Unit thrust axis in the world frame for Euler angles (φ, θ, ψ), from (2)."""
-    sf, cf = vm.sincos(phi)
-    st, ct = vm.sincos(theta)
-    sp, cp = vm.sincos(psi)
-    return cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct
+    return _axis(vm.sincos(phi), vm.sincos(theta), vm.sincos(psi))
+
+
+@inlined
+def stage_turns(y: State, wu: Vec3, d0: Dist, d_mid: Dist, h: float) -> Vec3:
+    """A bound on how far RK4's later stages of :func:`substep` turn each Euler angle
+    from ``y``'s; where all three are at most ``_vmath.SMALL_TURN``,
+    ``substep(..., near=True)`` applies.
+
+    The stage angles are Φ + (h/2)·Φ̇, Φ + (h/2)·(Φ̇ + (h/2)·α₁) and
+    Φ + h·(Φ̇ + (h/2)·α₂), with α = wu + d the angular acceleration at t and
+    t + h/2 (wu is held), so each turn is at most h·|Φ̇| + (h²/2)·(|wu| + max|d|).
+    NaN or inf in gives NaN or inf out."""
+    return (
+        h * abs(y[9]) + 0.5 * h * h * (abs(wu[0]) + max(abs(d0[3]), abs(d_mid[3]))),
+        h * abs(y[10]) + 0.5 * h * h * (abs(wu[1]) + max(abs(d0[4]), abs(d_mid[4]))),
+        h * abs(y[11]) + 0.5 * h * h * (abs(wu[2]) + max(abs(d0[5]), abs(d_mid[5]))),
+    )
 
 
 @inlined
@@ -97,8 +122,20 @@ def _axpy(y: State, c: float, k: State) -> State:
 
 
 @inlined
-def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float) -> State:
-    return derivative(y, thrust_direction(y[6], y[7], y[8]), a, wu, d, g)
+def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float, y0: State, near: bool) -> State:
+    """:func:`derivative` at an RK4 stage ``y`` of the substep from ``y0``. ``near``:
+    the stage's trigonometry by ``_vmath.turned`` from ``y0``'s angles (the
+    differences of two angles within a factor 2 of each other, or both small, are
+    exact), else by ``sincos`` of the stage's own."""
+    if near:
+        axis = _axis(
+            vm.turned(vm.sincos(y0[6]), y[6] - y0[6]),
+            vm.turned(vm.sincos(y0[7]), y[7] - y0[7]),
+            vm.turned(vm.sincos(y0[8]), y[8] - y0[8]),
+        )
+    else:
+        axis = thrust_direction(y[6], y[7], y[8])
+    return derivative(y, axis, a, wu, d, g)
 
 
 @inlined
@@ -113,13 +150,17 @@ def substep(
     g: float,
     h: float,
     integrator: int,
+    near: bool,
 ) -> State:
     """One agent's state after ``h`` seconds with the inputs held; returns the new 12 scalars.
 
     ``axis`` is the thrust direction of ``y`` (the caller has it already); ``a``
     and ``wu`` as in :func:`derivative`. ``d0``, ``d_mid``, ``d_end`` are the
     disturbances at t, t + h/2 and t + h, the RK4 stage times (semi-implicit
-    Euler uses ``d0`` only). Pure arithmetic on scalars, so a loop over agents
+    Euler uses ``d0`` only). ``near``: the caller has checked :func:`stage_turns`,
+    and RK4's later stages take their sines and cosines by ``_vmath.turned`` from
+    ``y``'s (the same to 2.3e-16, nine full ``sincos`` fewer; LLVM shares ``y``'s
+    with the caller's ``axis``). Pure arithmetic on scalars, so a loop over agents
     calling it can be vectorised.
     """
     k1 = derivative(y, axis, a, wu, d0, g)
@@ -141,9 +182,9 @@ def substep(
             w1,
             w2,
         )
-    k2 = _derivative_at(_axpy(y, 0.5 * h, k1), a, wu, d_mid, g)
-    k3 = _derivative_at(_axpy(y, 0.5 * h, k2), a, wu, d_mid, g)
-    k4 = _derivative_at(_axpy(y, h, k3), a, wu, d_end, g)
+    k2 = _derivative_at(_axpy(y, 0.5 * h, k1), a, wu, d_mid, g, y, near)
+    k3 = _derivative_at(_axpy(y, 0.5 * h, k2), a, wu, d_mid, g, y, near)
+    k4 = _derivative_at(_axpy(y, h, k3), a, wu, d_end, g, y, near)
     y = _axpy(y, h / 6.0, k1)
     y = _axpy(y, h / 3.0, k2)
     y = _axpy(y, h / 3.0, k3)
@@ -177,7 +218,7 @@ def _integrate_open_loop(
             y = (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9], r[10], r[11])
             for _ in range(n_steps):
                 axis = thrust_direction(y[6], y[7], y[8])
-                y = substep(y, axis, a, wu, _NO_DIST, _NO_DIST, _NO_DIST, g, h, integrator)
+                y = substep(y, axis, a, wu, _NO_DIST, _NO_DIST, _NO_DIST, g, h, integrator, False)
             for k in range(STATE_DIM):
                 r[k] = y[k]
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from . import _vmath as vm
 from . import dynamics
 from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
 from ._types import (
@@ -268,7 +269,9 @@ _DIST = _J + 3  # this substep's channels at t, t + h/2, t + h: 3 × N_CHANNELS
 _E = _DIST + 3 * N_CHANNELS  # thrust axis at the end of the period, 3
 _U = _E + 3  # the period's command u (acceleration modes), 3
 _MASS = _U + 3  # true and nominal mass, 2
-_SIG = _MASS + 2  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
+_WU = _MASS + 2  # this substep's commanded angular accelerations l/J·τ, 3
+_FAR = _WU + 3  # 1.0 where the row's RK4 stages turn by more than _vmath.SMALL_TURN
+_SIG = _FAR + 1  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
 N_FIELDS = _SIG + 6  # then the two channels' series states (disturbances.series_start)
 
 
@@ -443,34 +446,20 @@ def _advance_block(
 
     The stage-time disturbances are in ``w``'s ``_DIST`` fields. Straight-line
     code over one row (its branches can become selects), with a constant trip
-    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``); in
+    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``). In
     acceleration mode the differentiators and (32)'s powers come first, in loops
-    of their own.
+    of their own; then a loop over the rows for the torques, limits and observers;
+    then the plant (:func:`_plant_rows`), its RK4 stages' trigonometry by
+    ``_vmath.turned`` (about a third of the cost of ``sincos``) for each row whose
+    ``dynamics.stage_turns`` are small, by ``sincos`` for the others.
     """
     if mode == MODE_ACCEL:
         _attitude_errors(BLOCK, w, deriv, lip, omega, h)
         _powers(BLOCK, w, beta1, beta2)
-    for r in range(BLOCK):
-        y = (
-            w[(_X + 0) * BLOCK + r],
-            w[(_X + 1) * BLOCK + r],
-            w[(_X + 2) * BLOCK + r],
-            w[(_X + 3) * BLOCK + r],
-            w[(_X + 4) * BLOCK + r],
-            w[(_X + 5) * BLOCK + r],
-            w[(_X + 6) * BLOCK + r],
-            w[(_X + 7) * BLOCK + r],
-            w[(_X + 8) * BLOCK + r],
-            w[(_X + 9) * BLOCK + r],
-            w[(_X + 10) * BLOCK + r],
-            w[(_X + 11) * BLOCK + r],
-        )
-        if mode == MODE_ACCEL_IDEAL:  # attitude set to Φ_d, at rest
-            y = (
-                y[0], y[1], y[2], y[3], y[4], y[5],
-                w[(_ANG + 0) * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r],
-                0.0, 0.0, 0.0,
-            )  # fmt: skip
+    far = 0  # rows whose RK4 stages turn by more than _vmath.SMALL_TURN (an integer sum:
+    # a float one would have to keep its order, and keep the loop scalar)
+    for r in range(BLOCK):  # the torques, limits and observers
+        y = _row_state(BLOCK, w, r, mode)
         tau0, clip0, what0, dhat0 = _axis_torque(
             mode,
             w[(_C + 8) * BLOCK + r],
@@ -529,51 +518,90 @@ def _advance_block(
             w[(_LJ + 1) * BLOCK + r] * tau1,
             w[(_LJ + 2) * BLOCK + r] * tau2,
         )
+        for k in range(3):
+            w[(_WU + k) * BLOCK + r] = wu[k]
+        turn = dynamics.stage_turns(y, wu, _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1), h)
+        small = (turn[0] <= vm.SMALL_TURN) & (turn[1] <= vm.SMALL_TURN) & (turn[2] <= vm.SMALL_TURN)
+        w[_FAR * BLOCK + r] = 0.0 if small else 1.0  # NaN is not small
+        far += 0 if small else 1
+    # Each row's RK4 stages take their trigonometry by _vmath.turned where its own
+    # turns are small, by sincos otherwise: a row's result never depends on the
+    # other rows of its block (a batch's env steps as the same env alone). The
+    # turned copy of the row loop alone where no row of the block needs sincos,
+    # as good as always; else both copies and a choice per row.
+    if far == 0:  # a constant argument each: two copies of the loop, chosen per block
+        _plant_rows(BLOCK, w, mode, g, h, integrator, False)
+    else:
+        _plant_rows(BLOCK, w, mode, g, h, integrator, True)
+
+
+@njit(cache=True, inline="always")
+def _row_state(BLOCK, w, r, mode):
+    """Row ``r``'s 12 plant states from the ``_X`` fields; in ideal mode its attitude
+    is Φ_d, at rest."""
+    y = (
+        w[(_X + 0) * BLOCK + r],
+        w[(_X + 1) * BLOCK + r],
+        w[(_X + 2) * BLOCK + r],
+        w[(_X + 3) * BLOCK + r],
+        w[(_X + 4) * BLOCK + r],
+        w[(_X + 5) * BLOCK + r],
+        w[(_X + 6) * BLOCK + r],
+        w[(_X + 7) * BLOCK + r],
+        w[(_X + 8) * BLOCK + r],
+        w[(_X + 9) * BLOCK + r],
+        w[(_X + 10) * BLOCK + r],
+        w[(_X + 11) * BLOCK + r],
+    )
+    if mode == MODE_ACCEL_IDEAL:
+        y = (
+            y[0], y[1], y[2], y[3], y[4], y[5],
+            w[(_ANG + 0) * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r],
+            0.0, 0.0, 0.0,
+        )  # fmt: skip
+    return y
+
+
+@njit(cache=True, inline="always")
+def _dist_at(BLOCK, w, r, m):
+    """Row ``r``'s six disturbance channels at the substep's stage point ``m`` (0: t,
+    1: t + h/2, 2: t + h), from the ``_DIST`` fields."""
+    d = (_DIST + m * N_CHANNELS) * BLOCK + r
+    return (
+        w[d],
+        w[d + BLOCK],
+        w[d + 2 * BLOCK],
+        w[d + 3 * BLOCK],
+        w[d + 4 * BLOCK],
+        w[d + 5 * BLOCK],
+    )
+
+
+@njit(cache=True, inline="always")
+def _plant_rows(BLOCK, w, mode, g, h, integrator, mixed):
+    """The plant's substep for every row of a block, with the torques of the row loop
+    before (``_WU``): ``dynamics.substep`` with ``near=True``, and where ``mixed``
+    also with ``near=False``, taken for the rows flagged in ``_FAR``."""
+    for r in range(BLOCK):
+        y = _row_state(BLOCK, w, r, mode)
         axis = dynamics.thrust_direction(y[6], y[7], y[8])
         a_nom = w[_A_NOM * BLOCK + r]
         w[(_ACC + 0) * BLOCK + r] += a_nom * axis[0]
         w[(_ACC + 1) * BLOCK + r] += a_nom * axis[1]
         w[(_ACC + 2) * BLOCK + r] += a_nom * axis[2] - g
         w[_PEAK_T * BLOCK + r] = max(w[_PEAK_T * BLOCK + r], w[_THRUST * BLOCK + r])
-        d = (_DIST * BLOCK + r, (_DIST + N_CHANNELS) * BLOCK + r, (_DIST + 12) * BLOCK + r)
-        dist = (
-            w[d[0]],
-            w[d[0] + BLOCK],
-            w[d[0] + 2 * BLOCK],
-            w[d[0] + 3 * BLOCK],
-            w[d[0] + 4 * BLOCK],
-            w[d[0] + 5 * BLOCK],
-        )
-        dist_mid = (
-            w[d[1]],
-            w[d[1] + BLOCK],
-            w[d[1] + 2 * BLOCK],
-            w[d[1] + 3 * BLOCK],
-            w[d[1] + 4 * BLOCK],
-            w[d[1] + 5 * BLOCK],
-        )
-        dist_end = (
-            w[d[2]],
-            w[d[2] + BLOCK],
-            w[d[2] + 2 * BLOCK],
-            w[d[2] + 3 * BLOCK],
-            w[d[2] + 4 * BLOCK],
-            w[d[2] + 5 * BLOCK],
-        )
-        y = dynamics.substep(
-            y,
-            axis,
-            w[_A_TRUE * BLOCK + r],
-            wu,
-            dist,
-            dist_mid,
-            dist_end,
-            g,
-            h,
-            integrator,
-        )
+        a = w[_A_TRUE * BLOCK + r]
+        wu = (w[(_WU + 0) * BLOCK + r], w[(_WU + 1) * BLOCK + r], w[(_WU + 2) * BLOCK + r])
+        d0, d_mid = _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1)
+        d_end = _dist_at(BLOCK, w, r, 2)
+        y_new = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, True)
         for k in range(STATE_DIM):
-            w[(_X + k) * BLOCK + r] = y[k]
+            w[(_X + k) * BLOCK + r] = y_new[k]
+        if mixed:
+            y_far = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, False)
+            if w[_FAR * BLOCK + r] > 0.0:
+                for k in range(STATE_DIM):
+                    w[(_X + k) * BLOCK + r] = y_far[k]
         if mode == MODE_ACCEL_IDEAL:
             for k in range(3):
                 w[(_X + 6 + k) * BLOCK + r] = w[(_ANG + k) * BLOCK + r]
