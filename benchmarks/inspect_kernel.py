@@ -55,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         ir = fresh.inspect_llvm(fresh.signatures[0])
         widths = collections.Counter(int(w) for w in re.findall(r"<(\d+) x double>", ir))
         calls = collections.Counter(
-            m for m in re.findall(r"call [^@\n]*@(llvm\.[a-z]+\.(?:v\d+)?f64)\(", ir)
+            # llvm.ldexp's name ends in its exponent's type too (.i32 or .v8i32)
+            m
+            for m in re.findall(r"call [^@\n]*@(llvm\.[a-z]+\.(?:v\d+)?f64)(?:\.v?\d*i32)?\(", ir)
         )
         size = blocks.py_func.__globals__["BLOCK"]
         kernel = "threaded" if threaded else "serial"
