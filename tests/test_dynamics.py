@@ -235,11 +235,17 @@ def test_a_fast_spin_takes_sincos_and_leaves_the_other_rows_of_its_block_alone()
     sc = load_scenario("paper", disturbance={"position": [], "attitude": []})
     batch = world.PARALLEL_BATCH + 16
     big = world.reset(sc, world.generators(0, batch))
-    big.x[1, 0, 9] = 3000.0
+    rng = np.random.default_rng(7)
+    # Turning rows everywhere, so that the turned and the sincos route differ in
+    # their last bits (at rest both give the start's sine exactly).
+    big.x[..., 9:12] = rng.uniform(-2.0, 2.0, big.x[..., 9:12].shape)
+    big.x[1, 0, 9:12] = (3000.0, 0.0, 0.0)
     x0 = big.x.copy()
     alone = [_row(big, k) for k in (0, 1, 2)]  # env 0's rows share a block with env 1's
     cmd = np.zeros((batch, sc.n_agents, 4))
     cmd[..., 0] = sc.vehicle.hover_thrust
+    cmd[..., 1:] = rng.uniform(-1e-3, 1e-3, cmd[..., 1:].shape)
+    cmd[1, 0, 1:] = 0.0  # the spinning agent: no torque, as the open-loop reference
     world.step(big, sc, cmd, mode="thrust_torque")
     one_agent = (slice(1, 2), slice(0, 1))
     ref = _run(
