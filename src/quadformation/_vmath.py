@@ -104,8 +104,9 @@ def turned(sc: tuple[float, float], d: float) -> tuple[float, float]:
     """``(sin(x + d), cos(x + d))`` from ``sc = (sin x, cos x)`` and a small turn
     ``|d| <= SMALL_TURN`` (not checked; the caller bounds d): the angle-sum
     formulas with sin d and cos d − 1 by short series, no range reduction.
-    Within 2.3e-16 of :func:`sincos` of the sum wherever sc is accurate
-    (``tests/test_vmath.py``), at about a third of its cost."""
+    With sc from :func:`sincos`, within 2.3e-16 of numpy's sine and cosine of
+    x + d, as :func:`sincos` is (``tests/test_vmath.py``), at about a third of
+    its cost."""
     z = d * d
     sd = d + d * z * _horner(_SIN_SMALL, z)
     cm1 = z * _horner(_COSM1_SMALL, z)  # cos d − 1, kept apart: no rounding of 1 + ·

@@ -124,9 +124,10 @@ def _axpy(y: State, c: float, k: State) -> State:
 @inlined
 def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float, y0: State, near: bool) -> State:
     """:func:`derivative` at an RK4 stage ``y`` of the substep from ``y0``. ``near``:
-    the stage's trigonometry by ``_vmath.turned`` from ``y0``'s angles (the
-    differences of two angles within a factor 2 of each other, or both small, are
-    exact), else by ``sincos`` of the stage's own."""
+    the stage's trigonometry by ``_vmath.turned`` from ``y0``'s angles, else by
+    ``sincos`` of the stage's own. The turn ``y − y0`` is exact where the two
+    angles are within a factor 2 of each other (Sterbenz), as near as always, and
+    otherwise off by at most half an ulp of itself."""
     if near:
         axis = _axis(
             vm.turned(vm.sincos(y0[6]), y[6] - y0[6]),

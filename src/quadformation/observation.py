@@ -172,9 +172,9 @@ def _observe(
                     o[ab + 3 + k] = pd[b, k]
                     o[ab + 6 + k] = vd[b, k]
             # A diverged plant (NaN or inf in the state, or a value past float32's
-            # range) gives 0 here: the env terminates it (reason "non_finite"), and
-            # learners' buffers stay finite. In this pass, not in a second one over
-            # the whole batch.
+            # range) gives 0 here: the env terminates it (reason "non_finite", or
+            # "out_of_bounds" for a finite runaway), and learners' buffers stay
+            # finite. In this pass, not in a second one over the whole batch.
             for k in range(size):
                 if not math.isfinite(o[k]):
                     o[k] = 0.0
