@@ -430,9 +430,9 @@ def _powers(BLOCK, w, beta1, beta2):
 
     One flat loop of 6·BLOCK values, apart from the row loop: there, the six
     powers in flight at once (two per axis) competed for the vector registers
-    with the rest of the row's state (moves to memory and back). Apart, the row
-    loop has about half the instructions, and a step runs a few per cent faster
-    (docs/performance.md); the results are the same bit for bit."""
+    with the rest of the row's state (moves to memory and back). Taken out, they
+    left the row loop with about half its instructions, and a step ran a few per
+    cent faster (docs/performance.md); the results are the same bit for bit."""
     for j in range(6 * BLOCK):
         w[_SIG * BLOCK + j] = laws.sig(w[_SIG * BLOCK + j], beta1 if j < 3 * BLOCK else beta2)
 
