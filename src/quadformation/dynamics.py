@@ -37,6 +37,7 @@ from ._types import (
 State = tuple[float, ...]  # the 12 state scalars [p, v, Φ, Φ̇]
 Vec3 = tuple[float, float, float]
 Dist = tuple[float, float, float, float, float, float]  # (δ_p, δ_q, δ_r, d_φ, d_θ, d_ψ)
+Trig3 = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]  # (sin, cos) × 3
 
 RK4 = 0
 SEMI_IMPLICIT_EULER = 1
@@ -122,17 +123,20 @@ def _axpy(y: State, c: float, k: State) -> State:
 
 
 @inlined
-def _derivative_at(y: State, a: float, wu: Vec3, d: Dist, g: float, y0: State, near: bool) -> State:
-    """:func:`derivative` at an RK4 stage ``y`` of the substep from ``y0``. ``near``:
-    the stage's trigonometry by ``_vmath.turned`` from ``y0``'s angles, else by
-    ``sincos`` of the stage's own. The turn ``y − y0`` is exact where the two
-    angles are within a factor 2 of each other (Sterbenz), as near as always, and
-    otherwise off by at most half an ulp of itself."""
+def _derivative_at(
+    y: State, a: float, wu: Vec3, d: Dist, g: float, y0: State, sc0: Trig3, near: bool
+) -> State:
+    """:func:`derivative` at an RK4 stage ``y`` of the substep from ``y0``, whose angles'
+    (sin, cos) pairs are ``sc0``. ``near``: the stage's trigonometry by
+    ``_vmath.turned`` from ``sc0``, else by ``sincos`` of the stage's own. The
+    turn ``y − y0`` is exact where the two angles are within a factor 2 of each
+    other (Sterbenz), as near as always, and otherwise off by at most half an
+    ulp of itself."""
     if near:
         axis = _axis(
-            vm.turned(vm.sincos(y0[6]), y[6] - y0[6]),
-            vm.turned(vm.sincos(y0[7]), y[7] - y0[7]),
-            vm.turned(vm.sincos(y0[8]), y[8] - y0[8]),
+            vm.turned(sc0[0], y[6] - y0[6]),
+            vm.turned(sc0[1], y[7] - y0[7]),
+            vm.turned(sc0[2], y[8] - y0[8]),
         )
     else:
         axis = thrust_direction(y[6], y[7], y[8])
@@ -160,9 +164,8 @@ def substep(
     disturbances at t, t + h/2 and t + h, the RK4 stage times (semi-implicit
     Euler uses ``d0`` only). ``near``: the caller has checked :func:`stage_turns`,
     and RK4's later stages take their sines and cosines by ``_vmath.turned`` from
-    ``y``'s (the same to 2.3e-16, nine full ``sincos`` fewer; LLVM shares ``y``'s
-    with the caller's ``axis``). Pure arithmetic on scalars, so a loop over agents
-    calling it can be vectorised.
+    ``y``'s (the same to 2.3e-16, nine full ``sincos`` fewer). Pure arithmetic on
+    scalars, so a loop over agents calling it can be vectorised.
     """
     k1 = derivative(y, axis, a, wu, d0, g)
     if integrator == SEMI_IMPLICIT_EULER:
@@ -183,9 +186,12 @@ def substep(
             w1,
             w2,
         )
-    k2 = _derivative_at(_axpy(y, 0.5 * h, k1), a, wu, d_mid, g, y, near)
-    k3 = _derivative_at(_axpy(y, 0.5 * h, k2), a, wu, d_mid, g, y, near)
-    k4 = _derivative_at(_axpy(y, h, k3), a, wu, d_end, g, y, near)
+    # The start's sines and cosines, once for the three stages (unused, and dropped
+    # by LLVM, where near is False; shared with the caller's ``axis`` where True).
+    sc0 = (vm.sincos(y[6]), vm.sincos(y[7]), vm.sincos(y[8]))
+    k2 = _derivative_at(_axpy(y, 0.5 * h, k1), a, wu, d_mid, g, y, sc0, near)
+    k3 = _derivative_at(_axpy(y, 0.5 * h, k2), a, wu, d_mid, g, y, sc0, near)
+    k4 = _derivative_at(_axpy(y, h, k3), a, wu, d_end, g, y, sc0, near)
     y = _axpy(y, h / 6.0, k1)
     y = _axpy(y, h / 3.0, k2)
     y = _axpy(y, h / 3.0, k3)
