@@ -174,6 +174,30 @@ def fma(typingctx, a, b, c):  # pragma: no cover - compiled
     return types.float64(types.float64, types.float64, types.float64), codegen
 
 
+# Conversions between float64 and int64 in integer arithmetic: AVX2 has no packed
+# instruction for either (AVX-512DQ has), so LLVM's cost model counts them lane by
+# lane, and with them the loop over (32)'s powers stayed scalar on AVX2 targets.
+_SHIFT_INT = 6755399441055744.0  # 1.5·2^52: k + it holds the integer k in its low bits
+_SHIFT_INT_BITS = 0x4338000000000000  # its bits
+_TWO_52 = 4503599627370496.0  # 2^52
+_TWO_52_BITS = 0x4330000000000000
+
+
+@inlined
+def _float_to_int(k: float) -> int:
+    """``int(k)`` for an integral float ``|k| < 2^51`` (exact), without a conversion
+    instruction: k + 1.5·2^52 lies in [2^52, 2^53), where the float's bits count
+    in units of 1."""
+    return _bits(k + _SHIFT_INT) - _SHIFT_INT_BITS
+
+
+@inlined
+def _small_int_to_float(n: int) -> float:
+    """``float(n)`` for ``0 <= n < 2^52`` (exact), without a conversion instruction:
+    the float with n in its mantissa bits and 2^52's exponent is 2^52 + n."""
+    return _from_bits(n | _TWO_52_BITS) - _TWO_52
+
+
 # ln 2 in two parts: LN2_HI holds 32 significant bits, so e·LN2_HI is exact for
 # every binary exponent e, and the two sum to ln 2 within 2e-26
 # (tests/test_vmath.py checks both).
@@ -213,7 +237,7 @@ def _log_positive(x: float) -> tuple[float, float]:
     if tiny:
         x = x * 18014398509481984.0  # 2^54: into the normal range
     bits = _bits(x)
-    e = float((bits >> 52) - 1023) - (54.0 if tiny else 0.0)
+    e = _small_int_to_float((bits >> 52) & 2047) - (1023.0 + (54.0 if tiny else 0.0))
     m = _from_bits((bits & _MANTISSA) | _ONE_BITS)  # x = m·2^e, m in [1, 2)
     if m > SQRT2:
         m = 0.5 * m
@@ -232,7 +256,9 @@ def _times_pow2_bits(p: float, k: float) -> float:
     the denormal range rounds only at the second product."""
     k1 = np.floor(0.5 * k)
     k2 = k - k1
-    return p * _from_bits((int(k1) + 1023) << 52) * _from_bits((int(k2) + 1023) << 52)
+    f1 = _from_bits((_float_to_int(k1) + 1023) << 52)
+    f2 = _from_bits((_float_to_int(k2) + 1023) << 52)
+    return p * f1 * f2
 
 
 @inlined

@@ -98,8 +98,10 @@ def thrust_and_attitude(
 
     ``T_d = m°·‖(u_p, u_q, u_r + g)‖``, ``φ_d = asin(m°/T_d·(u_p sψ_d − u_q cψ_d))``,
     ``θ_d = atan2(u_p cψ_d + u_q sψ_d, u_r + g)``. The paper prints arctan(·/(u_r+g));
-    atan2 is the same wherever that is valid and stays right when u_r + g ≤ 0
-    (NOTES.md). ``head`` is :func:`heading` of ψ_d and the tilt limit. Returns
+    atan2 is the same wherever that is valid (u_r + g > 0). For u_r + g < 0 the
+    arctan would tilt the thrust back upward, and at u_r + g = 0 it is undefined;
+    atan2 keeps the quadrant, so ``T_d·n̂(φ_d, θ_d, ψ_d) = m°·(u_p, u_q, u_r + g)``
+    holds for every u. ``head`` is :func:`heading` of ψ_d and the tilt limit. Returns
     ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives zero thrust and level
     attitude.
 
@@ -108,21 +110,29 @@ def thrust_and_attitude(
     the horizontal part is scaled down to ``(u_r + g)·tan(tilt_max)``. Without one,
     (26) applies as printed.
     """
+    # Branch-free but for the cone's on/off (the same in every row of a call): LLVM's
+    # cost model counts code under a per-row branch at half its cost in the scalar
+    # loop, so with the zero command's early return the world kernel's loop over
+    # (26) stayed scalar where vectors are 4 lanes wide (AVX2). Computing both
+    # sides and selecting gives the same results bit for bit.
     s, c, cone = head
     w = u_r + g
     if cone > 0.0:
         w = max(w, MIN_VERTICAL_FRACTION * g)
         horiz = math.sqrt(u_p * u_p + u_q * u_q)
         cap = w * cone
-        if horiz > cap:
-            u_p *= cap / horiz
-            u_q *= cap / horiz
+        shrink = cap / horiz if horiz > cap else 1.0
+        u_p *= shrink
+        u_q *= shrink
     norm = math.sqrt(u_p * u_p + u_q * u_q + w * w)
-    if norm == 0.0:
-        return 0.0, 0.0, 0.0
-    ratio = (u_p * s - u_q * c) / norm
+    zero = norm == 0.0
+    ratio = (u_p * s - u_q * c) / (1.0 if zero else norm)
     ratio = min(1.0, max(-1.0, ratio))  # rounding only: |ratio| <= 1 by construction
-    return mass_nom * norm, vm.asin(ratio), vm.atan2(u_p * c + u_q * s, w)
+    phi = vm.asin(ratio)
+    theta = vm.atan2(u_p * c + u_q * s, w)
+    if zero:
+        return 0.0, 0.0, 0.0
+    return mass_nom * norm, phi, theta
 
 
 @inlined
