@@ -1,5 +1,7 @@
 """How compiled code is built: the wide-vector attribute of the step kernel's block code,
-and a row loop that vectorises whichever caller compiles the shared helpers first."""
+and row loops that vectorise at the target's full width, whatever the target (AVX2 or
+AVX-512: `.ci/run` runs this file for both) and whichever caller compiles the shared
+helpers first."""
 
 from __future__ import annotations
 
@@ -8,14 +10,17 @@ import re
 import subprocess
 import sys
 
-import llvmlite.binding as llvm
 import numpy as np
 from numba import njit
 
 from quadformation import world
-from quadformation._compile import prefer_wide_vectors
+from quadformation._compile import TARGET_VECTOR_BITS, prefer_wide_vectors
 
 ATTRIBUTE = '"prefer-vector-width"="512"'
+# float64 lanes of the target's widest vectors, and of LLVM's default preference
+# (256 bits where the target has more)
+WIDEST = TARGET_VECTOR_BITS // 64
+DEFAULT = min(TARGET_VECTOR_BITS, 256) // 64
 
 
 def _axpy(a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
@@ -44,9 +49,8 @@ def test_prefer_wide_vectors_marks_only_its_caller_and_keeps_results() -> None:
     ir_wide = wide.inspect_llvm(wide.signatures[0])
     assert ATTRIBUTE in ir_wide
     assert ATTRIBUTE not in ir_plain
-    if "+avx512f" in llvm.get_host_cpu_features().flatten().split(","):
-        assert 8 in _lanes(ir_wide)  # 512-bit vectors where the CPU has them
-    assert 8 not in _lanes(ir_plain)  # numba's default: 256 bits at most
+    assert max(_lanes(ir_wide)) == WIDEST  # 512-bit vectors where the target has them
+    assert max(_lanes(ir_plain)) == DEFAULT  # numba's default: 256 bits at most
 
 
 def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
@@ -59,8 +63,13 @@ def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
 
 # Run in a fresh process with an empty numba cache: the expert compiles the shared
 # helpers first (thrust_torque mode: (26) and its atan2/asin in it), then an
-# uncached copy of the threaded block code is compiled and its IR inspected.
+# uncached copy of the threaded block code is compiled, with debug information so
+# that LLVM's loop-vectoriser remarks (on stderr) name the lines of world.py, and
+# its IR inspected.
 _ORDER_PROBE = """
+import llvmlite.binding as llvm
+llvm.set_option("", "-pass-remarks=loop-vectorize")
+llvm.set_option("", "-pass-remarks-analysis=loop-vectorize")
 import numpy as np
 from numba import njit
 import quadformation as qf
@@ -74,17 +83,53 @@ command = core.actions.to_physical(np.zeros((1, 3, 3)))
 args = world.kernel_args(core.state, core.scenario, command, core._gains, core._limits)
 blocks = world.block_kernel(core.mode, core._gains, True)
 options = {k: v for k, v in blocks.targetoptions.items() if k not in ("cache", "nopython")}
-fresh = njit(**options)(blocks.py_func)
+fresh = njit(debug=True, **options)(blocks.py_func)
 fresh(0, 1, *args)
 ir = fresh.inspect_llvm(fresh.signatures[0])
-print(ir.count("@llvm.fma.v"), ir.count("@llvm.fma.f64"))
+print(ir.count("@llvm.fma.v{WIDEST}f64"), ir.count("@llvm.fma.f64"))
 """
+# The block code's loops over a block's rows, by the function of world.py each
+# remark's line falls in: (26) in _pack, the differentiators, (32)'s powers, the
+# torques and observers (a line of the inlined _axis_torque, or of the loop itself),
+# the plant, the thrust axes in _unpack.
+_ROW_LOOPS = (
+    {"_pack"},
+    {"_attitude_errors"},
+    {"_powers"},
+    {"_axis_torque", "_advance_block"},
+    {"_plant_rows"},
+    {"_unpack"},
+)
 
 
-def test_the_row_loop_is_vectorised_whoever_compiles_the_helpers_first(tmp_path) -> None:
+def _enclosing_function(source: list[str], line: int) -> str:
+    for text in reversed(source[:line]):
+        if text.startswith("def "):
+            return text[4:].split("(")[0]
+    return "?"
+
+
+def test_the_row_loops_are_vectorised_whoever_compiles_the_helpers_first(tmp_path) -> None:
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
     out = subprocess.run(
-        [sys.executable, "-c", _ORDER_PROBE], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", _ORDER_PROBE.replace("{WIDEST}", str(WIDEST))],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     packed, scalar = (int(v) for v in out.stdout.split()[-2:])
-    assert packed > scalar  # the row loop's FMAs are packed, not scalar
+    assert packed > scalar  # the FMAs are packed at the target's full width, not scalar
+    with open(world.__file__) as f:
+        source = f.read().splitlines()
+    vectorised, judged_scalar = set(), set()
+    for line, verdict in re.findall(r"world\.py:(\d+):\d+: (.*)", out.stderr):
+        where = _enclosing_function(source, int(line))
+        if verdict.startswith("vectorized loop"):
+            assert f"vectorization width: {WIDEST}," in verdict, (where, verdict)
+            vectorised.add(where)
+        elif "vectorization is not beneficial" in verdict:
+            judged_scalar.add(where)
+    assert not judged_scalar  # no loop of the block code left scalar by the cost model
+    for functions in _ROW_LOOPS:
+        assert vectorised & functions, functions

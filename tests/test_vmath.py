@@ -10,6 +10,7 @@ import pytest
 from numba import njit
 
 from quadformation import _vmath as vm
+from quadformation._compile import TARGET_VECTOR_BITS
 
 
 # Not cached: numba cannot show the IR of a function loaded from its cache.
@@ -79,7 +80,12 @@ def test_a_loop_over_them_compiles_to_simd() -> None:
     """The reason the module exists: numba's LLVM vectorises the loop (packed doubles)."""
     _run(np.ones(8))  # a loop of sincos alone
     ir = _eval.inspect_llvm(_eval.signatures[0])
-    assert "x double>" in ir
+    assert f"<{LANES} x double>" in ir  # packed at the target's (default) width
+
+
+# float64 lanes of the vectors LLVM prefers on the target (256 bits at most unless a
+# function asks for more, as the step kernel's block code does)
+LANES = min(TARGET_VECTOR_BITS, 256) // 64
 
 
 @njit(error_model="numpy")
@@ -143,7 +149,7 @@ def test_pow_special_values_are_numpys() -> None:
 def test_a_loop_over_pow_compiles_to_simd_without_library_calls() -> None:
     _run_pow(np.ones(8), np.ones(8))
     ir = _pow.inspect_llvm(_pow.signatures[0])
-    assert "x double>" in ir
+    assert f"<{LANES} x double>" in ir  # packed at the target's (default) width
     assert "@llvm.pow" not in ir and "@pow" not in ir
 
 
@@ -291,5 +297,5 @@ def test_atan2_and_asin_special_values_are_numpys() -> None:
 def test_a_loop_over_atan2_and_asin_compiles_to_simd_without_library_calls() -> None:
     _run_arc(np.ones(8), np.ones(8))
     ir = _arc.inspect_llvm(_arc.signatures[0])
-    assert "x double>" in ir
+    assert f"<{LANES} x double>" in ir  # packed at the target's (default) width
     assert "@atan2" not in ir and "@asin" not in ir

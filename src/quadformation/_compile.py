@@ -64,19 +64,55 @@ inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model=
 calls_helpers = njit(cache=True, error_model="numpy")
 
 
-def _targets_avx512() -> bool:
-    """Whether numba compiles for a CPU with AVX-512F: its target features are the
-    host's (``NUMBA_CPU_FEATURES`` overrides them), as numba's JIT codegen takes them."""
+def target_cpu() -> tuple[str, str]:
+    """The CPU name and feature string numba's JIT compiles for: the host's, or
+    ``NUMBA_CPU_NAME`` and ``NUMBA_CPU_FEATURES`` where set ("" means the named
+    CPU's own features).
+
+    ``NUMBA_CPU_NAME`` alone keeps the host's features, so on an AVX-512 machine
+    ``NUMBA_CPU_NAME=haswell`` still compiles AVX-512 code; the AVX2 target there is
+    ``AVX2_TARGET``."""
+    import llvmlite.binding as llvm
     from numba.core import config
     from numba.core.codegen import get_host_cpu_features
 
+    name = config.CPU_NAME or llvm.get_host_cpu_name()
     features = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
-    return "+avx512f" in features.split(",")
+    return name, features
 
 
-# numba's cache is kept per target CPU and features, so code chosen by this flag at
-# import is never loaded for another target.
-TARGET_AVX512 = _targets_avx512()
+# The environment that makes numba compile for an AVX2 CPU (Haswell: AVX2 and FMA,
+# the baseline of the x86-64 machines this project meets) on any x86-64 host,
+# AVX-512 ones included. Set it before numba is imported (numba reads it then);
+# the cache keeps each target's code apart.
+AVX2_TARGET = {"NUMBA_CPU_NAME": "haswell", "NUMBA_CPU_FEATURES": ""}
+
+_WIDE_ADD = """
+define <8 x double> @wide_add(<8 x double> %a, <8 x double> %b) #0 {
+  %c = fadd <8 x double> %a, %b
+  ret <8 x double> %c
+}
+attributes #0 = { "prefer-vector-width"="512" "min-legal-vector-width"="512" }
+"""
+
+
+def _widest_vector_bits() -> int:
+    """The widest vector register of the target (512, 256 or 128 bits), as LLVM
+    sees it: the registers it gives a 512-bit add of a function that asks for them."""
+    import llvmlite.binding as llvm
+
+    llvm.initialize_native_target()  # as numba does; a no-op once done
+    llvm.initialize_native_asmprinter()
+    name, features = target_cpu()
+    machine = llvm.Target.from_default_triple().create_target_machine(cpu=name, features=features)
+    asm = machine.emit_assembly(llvm.parse_assembly(_WIDE_ADD))
+    return 512 if "zmm" in asm else 256 if "ymm" in asm else 128
+
+
+# Read once at import; numba's cache is kept per target CPU and features, so code
+# chosen by these at import is never loaded for another target.
+TARGET_VECTOR_BITS = _widest_vector_bits()
+TARGET_AVX512 = TARGET_VECTOR_BITS == 512  # 512-bit registers come with AVX-512F
 
 
 # LLVM's tuning for Intel's AVX-512 cores (this machine's Emerald Rapids among
