@@ -36,8 +36,12 @@ KEYS = {
 
 def _needs(*modules: str) -> None:
     for m in modules:
-        if importlib.util.find_spec(m) is None:
-            pytest.skip(f"needs {m}")
+        try:
+            found = importlib.util.find_spec(m) is not None
+        except ModuleNotFoundError:  # a dotted name whose parent is not installed
+            found = False
+        if not found:
+            pytest.skip(f"needs {m} (the bench extra)")
 
 
 def _run(tmp_path: Path, *extra: str, env: dict[str, str] | None = None) -> dict:
