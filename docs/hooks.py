@@ -1,12 +1,60 @@
 """MkDocs hook: pages print facts from the live package, so they cannot drift.
 
 ``<!-- live:env-spaces -->`` in a page becomes the spaces and observation layout
-of freshly built envs; ``<!-- live:scenarios -->`` the table of shipped scenarios.
+of freshly built envs; ``<!-- live:scenarios -->`` the table of shipped scenarios;
+``<!-- live:scenario-schema -->`` the scenario file schema: every key of every
+section with its default read from the code (the scenario dataclasses, the gain
+presets, the builders' signatures). Units and meanings are written here; a key
+the code has and this file does not describe (or the reverse) stops the build.
+
+The file also holds :class:`SphinxRoles`, a griffe extension that mkdocs.yml
+loads for mkdocstrings: the docstrings use Sphinx roles (``:func:`name```),
+which the google docstring style does not render; the extension turns each
+into plain code (``name``) before the API page is drawn.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import re
+from pathlib import Path
 from typing import Any
+
+from mkdocs.plugins import event_priority
+
+# ----------------------------------------------------------------- table cells
+
+
+def _cell(value: Any) -> str:
+    """Text for one markdown table cell: a literal ``|`` is escaped, newlines folded."""
+    return " ".join(str(value).split("\n")).replace("|", "\\|")
+
+
+def _row(*cells: Any) -> str:
+    return "| " + " | ".join(_cell(c) for c in cells) + " |"
+
+
+def _head(*cols: str) -> list[str]:
+    return [_row(*cols), "|" + "|".join("---" for _ in cols) + "|"]
+
+
+def _toml(v: Any) -> str:
+    """A default value as it would be written in a scenario file."""
+    if v is None:
+        return "unset"
+    if isinstance(v, bool):
+        return "`true`" if v else "`false`"
+    if isinstance(v, str):
+        return f'`"{v}"`'
+    if isinstance(v, int | float):
+        return f"`{v!r}`"
+    if isinstance(v, tuple | list):
+        return "`[" + ", ".join(_toml(x).strip("`") for x in v) + "]`"
+    return f"`{v}`"
+
+
+# ----------------------------------------------------------- live page blocks
 
 
 def _env_spaces() -> str:
@@ -35,19 +83,458 @@ def _env_spaces() -> str:
 def _scenarios() -> str:
     from quadformation import list_scenarios, load_scenario
 
-    lines = ["| name | agents | topology | formation | description |", "|---|---|---|---|---|"]
+    lines = _head("name", "agents", "topology", "formation", "description")
     for name in list_scenarios():
         sc = load_scenario(name)
         lines.append(
-            f"| `{name}` | {sc.n_agents} | {sc.topology.name} | {sc.formation_name} | "
-            f"{sc.description} |"
+            _row(f"`{name}`", sc.n_agents, sc.topology.name, sc.formation_name, sc.description)
         )
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------ scenario schema
+# Units and meanings of every key. Defaults are not written here: they are read
+# from the code when the page is built.
+
+_TOP = {
+    "n_agents": ("", "**required**: number of quadrotors, a whole number >= 1"),
+    "name": ("", "label in reports; a file's default is its stem, a mapping's `\"custom\"`"),
+    "description": ("", "one line shown by `quadformation scenarios` and the table below"),
+    "expert_solves": (
+        "",
+        "the default expert is expected to bring the team within 5 cm (the tests hold "
+        "shipped files to it)",
+    ),
+}
+
+_DATACLASS_KEYS: dict[str, dict[str, tuple[str, str]]] = {
+    "time": {
+        "physics_step": ("s", "physics integration step h, > 0"),
+        "control_period": (
+            "s",
+            "env step and position-loop period Tc, a whole multiple (>= 1) of physics_step",
+        ),
+        "duration": (
+            "s",
+            "episode length; an episode is round(duration / control_period) >= 1 steps",
+        ),
+        "integrator": ("", "physics integrator: {integrators}"),
+    },
+    "vehicle": {
+        "mass": ("kg", "nominal mass m° (what the controllers know), > 0"),
+        "inertia": ("kg·m²", "nominal inertia J° per axis, a number or `[x, y, z]`, > 0"),
+        "inertia_error": (
+            "kg·m²",
+            "absolute error ΔJ: true J = J° + ΔJ, which must stay > 0 on every axis",
+        ),
+        "mass_error": ("relative", "true m = m°·(1 + mass_error), > −1"),
+        "arm_length": ("m", "arm length l, > 0 (not given by the paper)"),
+        "moment_factor": ("m", "yaw moment factor c, > 0 (not given by the paper)"),
+        "gravity": ("m/s²", "g, >= 0"),
+        "randomize_mass": (
+            "relative",
+            "`[low, high]`: the true mass is scaled by 1 + U(low, high), drawn per env and "
+            "agent at reset; low > −1",
+        ),
+        "randomize_inertia": ("relative", "`[low, high]`, as randomize_mass, for J"),
+        "randomize_arm_length": ("relative", "`[low, high]`, as randomize_mass, for l"),
+        "randomize_moment_factor": ("relative", "`[low, high]`, as randomize_mass, for c"),
+    },
+    "actuator": {
+        "thrust_min": ("N", "lowest thrust, >= 0 and below thrust_max_ratio·m°·g"),
+        "thrust_max_ratio": ("", "highest thrust T_max = thrust_max_ratio·m°·g, > 0"),
+        "torque_max": (
+            "N",
+            "bound on each τ of (32) (rotor-force differences), a number or `[x, y, z]`, > 0",
+        ),
+        "enforce": (
+            "",
+            "clip the plant's thrust and τ at these limits (`infos['saturated']` reports "
+            "it); `false` leaves the plant unlimited, as in the paper. The limits scale "
+            "the thrust_torque action box either way",
+        ),
+    },
+    "initial": {
+        "positions": ("m", "fixed start positions, n_agents rows of `[x, y, z]`"),
+        "region": (
+            "m",
+            "`[[low x, y, z], [high x, y, z]]`: start positions drawn uniformly per reset",
+        ),
+        "attitudes": ("rad", "start Euler angles (φ, θ, ψ), n_agents rows; unset: level"),
+    },
+    "sensor_noise": {
+        "position": ("m", "std of white Gaussian noise on relative position errors, >= 0"),
+        "velocity": ("m/s", "std on velocities and velocity errors, >= 0"),
+        "attitude": ("rad", "std on Euler angles, >= 0"),
+        "rate": ("rad/s", "std on Euler rates, >= 0"),
+    },
+    "termination": {
+        "tilt_limit_deg": ("deg", "crash when an agent tilts beyond this, > 0"),
+        "bound_radius": ("m", "crash when an agent is farther than this from the reference, > 0"),
+        "ground_height": ("m", "crash when an agent's z falls below this; unset: no ground"),
+        "collision_radius": (
+            "m",
+            "crash when two agents come closer than this, > 0; unset: no collisions",
+        ),
+    },
+}
+
+_GAIN_KEYS = {
+    "k_p": ("1/s² at α1 = 1", "position-loop gain of (23), > 0"),
+    "k_d": ("1/s at α1 = 1", "position-loop gain of (23), > 0"),
+    "alpha1": ("", "exponent α1 of (23) in (0, 1] (1: the linear PD limit); α2 = 2α1/(1 + α1)"),
+    "lambda1": ("", "position observer (20) gain λ1, > 0"),
+    "lambda2": ("m/s³", "position observer (20) gain λ2, > 0; δ̂ moves ±λ2·Tc per period"),
+    "a_p": ("", "attitude-law gain of (32), > 0"),
+    "a_d": ("", "attitude-law gain of (32), > 0"),
+    "beta1": ("", "exponent β1 of (32) in (0, 1]; β2 = 2β1/(1 + β1)"),
+    "rho1": ("", "attitude observer (30) gain ρ1, > 0"),
+    "rho2": ("rad/s³", "attitude observer (30) gain ρ2, > 0"),
+    "derivative": ("", "source of φ̇_d, φ̈_d (θ, ψ alike) in (32): {derivatives}"),
+    "levant_lipschitz": ("rad/s³", "L of the Levant differentiator, > 0"),
+    "linear_bandwidth": ("rad/s", "ω of the linear tracking differentiator, > 0"),
+    "psi_d": ("rad", "desired yaw ψ_d, any finite number"),
+    "tilt_limit_deg": ("deg", "cone limit on the thrust vector of (26) in [0, 90); 0: none"),
+    "position_observer": ("", "compensate δ̂ in (23); `false`: the no-observer ablation"),
+    "attitude_observer": ("", "compensate d̂' in (32); `false`: the no-observer ablation"),
+}
+
+# Units of builder and trajectory arguments ([topology], [formation], [reference]).
+_ARG_UNITS = {
+    "directed": "bool",
+    "leader": "agent index or list of indices (each gets b_i = 1)",
+    "weight": "edge weight a_ij > 0",
+    "hub": "agent index",
+    "edge_probability": "in [0, 1]",
+    "seed": "int",
+    "edges": "list of `[src, dst]` (dst hears src)",
+    "weights": "list, one per edge",
+    "radius": "m",
+    "phase_deg": "deg",
+    "spacing": "m",
+    "axis": "3-vector",
+    "columns": "int",
+    "angle_deg": "deg",
+    "tilt_deg": "deg",
+    "omega": "rad/s",
+    "climb_rate": "m/s",
+    "center": "m",
+    "point": "m",
+    "amplitude": "m",
+    "start": "m",
+    "velocity": "m/s",
+}
+
+_TOPOLOGY_NOTES = {
+    "paper": "the paper's Section 4 graph: path 0 - 1 - 2, b = (1, 0, 0); n_agents = 3",
+    "chain": "path 0 - 1 - … - (n−1); directed: i hears i − 1",
+    "ring": "cycle, n >= 3; directed: i hears (i − 1) mod n",
+    "star": "star around `hub`; directed: leaves hear the hub only; unset leader: the hub",
+    "complete": "every pair linked (undirected)",
+    "random": "random spanning tree from a leader-linked agent plus each other edge with "
+    "probability edge_probability; same seed, same graph",
+    "edges": "an explicit edge list",
+    "adjacency": "dense `adjacency` (n × n, `adjacency[i][j] > 0`: i hears j) and "
+    "`leader_weights` (n), both required; directed when not symmetric",
+}
+
+_FORMATION_NOTES = {
+    "paper": "the paper's triangle (36), circumradius 1 m; n_agents = 3",
+    "polygon": "regular n-gon in the x-y plane, agent k at phase_deg + 360·k/n; n >= 2",
+    "line": "evenly spaced along `axis`, centred",
+    "grid": "near-square grid in the x-y plane, row by row (columns unset: ceil(√n))",
+    "wedge": "V with agent 0 at the apex, arms trailing in −x; angle_deg in (0, 180]",
+    "tilted_circle": "polygon rotated tilt_deg about x; n >= 2",
+}
+
+_REFERENCE_NOTES = {
+    "helix": "the paper's (37): (r·sin ωt, r·cos ωt, climb_rate·t) + center",
+    "hover": "fixed point",
+    "circle": "horizontal circle (r·cos ωt, r·sin ωt, 0) + center",
+    "figure_eight": "(A·sin ωt, (A/2)·sin 2ωt, 0) + center",
+    "line": "start + velocity·t",
+}
+
+# Disturbance component types: the keys each takes ("name*" required) and meaning.
+_DISTURBANCE_TYPES = {
+    "paper": ("", "Table 1 of the paper for that channel: {paper}"),
+    "none": ("", "nothing (same as leaving the list empty)"),
+    "constant": ("value*", "constant value, a number or `[x, y, z]`"),
+    "wind": ("value*", "the same as constant (a steady wind as an acceleration)"),
+    "sinusoid": (
+        "amplitude*, frequency*, phase, random_phase",
+        "amplitude·sin(frequency·t + phase) per axis; frequency in rad/s, phase in rad "
+        "(default 0); random_phase = true draws each phase in [0, 2π) per env and agent "
+        "at reset",
+    ),
+    "step": ("time*, value*", "value switched on at time (s, >= 0)"),
+    "gust": (
+        "sigma*, tau*",
+        "Ornstein-Uhlenbeck gusts: stationary std sigma (>= 0) per axis, correlation "
+        "time tau (s, > 0)",
+    ),
+}
+
+
+def _check_documented(have: set[str], documented: set[str], where: str) -> None:
+    if have != documented:
+        raise RuntimeError(
+            f"docs/hooks.py: the scenario schema of {where} is out of date: keys in the "
+            f"code but not described here {sorted(have - documented)}, described here but "
+            f"not in the code {sorted(documented - have)}"
+        )
+
+
+def _dataclass_table(cls: type, section: str, fmt: dict[str, str]) -> list[str]:
+    docs = _DATACLASS_KEYS[section]
+    fields = dataclasses.fields(cls)
+    _check_documented({f.name for f in fields}, set(docs), f"[{section}]")
+    lines = _head("key", "default", "unit", "meaning")
+    for f in fields:
+        unit, meaning = docs[f.name]
+        lines.append(_row(f"`{f.name}`", _toml(f.default), unit, meaning.format(**fmt)))
+    return lines
+
+
+def _arguments(fn: Any, *, skip: tuple[str, ...] = ("n",)) -> str:
+    parts = []
+    for p in inspect.signature(fn).parameters.values():
+        if p.name in skip:
+            continue
+        if p.name not in _ARG_UNITS:
+            raise RuntimeError(f"docs/hooks.py: no unit for argument {p.name!r} of {fn.__name__}")
+        default = "required" if p.default is inspect.Parameter.empty else _toml(p.default)
+        parts.append(f"`{p.name}` ({_ARG_UNITS[p.name]}) = {default}")
+    return "; ".join(parts) if parts else "none"
+
+
+def _fields_arguments(cls: type) -> str:
+    parts = []
+    for f in dataclasses.fields(cls):
+        if f.name not in _ARG_UNITS:
+            raise RuntimeError(f"docs/hooks.py: no unit for field {f.name!r} of {cls.__name__}")
+        missing = f.default is dataclasses.MISSING
+        parts.append(
+            f"`{f.name}` ({_ARG_UNITS[f.name]}) = {'required' if missing else _toml(f.default)}"
+        )
+    return "; ".join(parts)
+
+
+def _scenario_schema() -> str:
+    from quadformation import disturbances, formations, references, topology
+    from quadformation import scenario as scn
+    from quadformation.control import gains as gmod
+    from quadformation.control.laws import DERIVATIVE_SOURCES
+    from quadformation.dynamics import INTEGRATORS
+
+    out: list[str] = []
+
+    _check_documented(
+        scn.SECTIONS - set(_DATACLASS_KEYS) - {"topology", "formation", "reference"}
+        - {"disturbance", "controller"},
+        set(_TOP),
+        "the top level",
+    )  # fmt: skip
+    out += ["### Top-level keys", ""]
+    out += _head("key", "default", "meaning")
+    top_defaults = {"n_agents": "—", "name": "file stem", "description": '`""`'}
+    top_defaults["expert_solves"] = _toml(
+        scn.Scenario.__dataclass_fields__["expert_solves"].default
+    )
+    for key, (_, meaning) in _TOP.items():
+        out.append(_row(f"`{key}`", top_defaults[key], meaning))
+
+    out += ["", "### `[time]`", ""]
+    out += _dataclass_table(scn.TimeConfig, "time", {"integrators": _names(INTEGRATORS)})
+
+    builders = {
+        "paper": topology.paper,
+        "chain": topology.chain,
+        "ring": topology.ring,
+        "star": topology.star,
+        "complete": topology.complete,
+        "random": topology.random_connected,
+        "edges": topology.from_edges,
+    }
+    _check_documented(set(builders) | {"adjacency"}, set(_TOPOLOGY_NOTES), "[topology]")
+    out += ["", "### `[topology]`", ""]
+    out += [
+        '`kind` picks the graph (default `"chain"`, also when the section is left out); '
+        "the other keys are that kind's arguments.",
+        "",
+    ]
+    out += _head("kind", "arguments (unit) = default", "graph")
+    for kind, note in _TOPOLOGY_NOTES.items():
+        args = (
+            "`adjacency` = required; `leader_weights` = required"
+            if kind == "adjacency"
+            else _arguments(builders[kind])
+        )
+        out.append(_row(f'`"{kind}"`', args, note))
+
+    fbuilders = formations._BUILDERS
+    _check_documented(set(fbuilders), set(_FORMATION_NOTES), "[formation]")
+    out += ["", "### `[formation]`", ""]
+    out += [
+        '`kind` picks the shape (default `"polygon"`); or give `offsets`, n_agents rows of '
+        "`[x, y, z]` (m), used as given. Built-in shapes are centred on their centroid.",
+        "",
+    ]
+    out += _head("kind", "arguments (unit) = default", "shape")
+    for kind, note in _FORMATION_NOTES.items():
+        out.append(_row(f'`"{kind}"`', _arguments(fbuilders[kind]), note))
+
+    classes = references._CLASSES
+    _check_documented(set(classes), set(_REFERENCE_NOTES), "[reference]")
+    out += ["", "### `[reference]`", ""]
+    out += [
+        '`kind` picks the leader\'s trajectory χ_d(t) (default `"helix"`); the other keys '
+        "are its parameters.",
+        "",
+    ]
+    out += _head("kind", "parameters (unit) = default", "trajectory")
+    for kind, note in _REFERENCE_NOTES.items():
+        out.append(_row(f'`"{kind}"`', _fields_arguments(classes[kind]), note))
+
+    out += ["", "### `[vehicle]`", ""]
+    out += _dataclass_table(scn.Vehicle, "vehicle", {})
+    out += ["", "### `[actuator]`", ""]
+    out += _dataclass_table(scn.Actuator, "actuator", {})
+    out += ["", "### `[initial]`", ""]
+    out += ["Required: exactly one of `positions` and `region`.", ""]
+    out += _dataclass_table(scn.Initial, "initial", {})
+
+    allowed = disturbances._ALLOWED
+    _check_documented(set(allowed), set(_DISTURBANCE_TYPES), "[disturbance] types")
+    for kind, (keys, _) in _DISTURBANCE_TYPES.items():
+        named = {k.strip().rstrip("*") for k in keys.split(",") if k.strip()}
+        _check_documented(allowed[kind], named, f"disturbance type {kind!r}")
+    paper = (
+        f"position amplitude {_toml(disturbances.PAPER_POSITION.amplitude)} m/s², "
+        f"frequency {_toml(disturbances.PAPER_POSITION.frequency)} rad/s; attitude amplitude "
+        f"{_toml(disturbances.PAPER_ATTITUDE.amplitude)}, frequency "
+        f"{_toml(disturbances.PAPER_ATTITUDE.frequency)} rad/s"
+    )
+    out += ["", "### `[disturbance]`", ""]
+    out += _head("key", "default", "meaning")
+    out.append(
+        _row(
+            "`attitude_unit`",
+            _toml(disturbances.ATTITUDE_UNITS[0]),
+            "unit of the attitude channel: "
+            + _names(disturbances.ATTITUDE_UNITS)
+            + " (rad/s², or N·m divided by the true inertia)",
+        )
+    )
+    out.append(
+        _row(
+            "`position`",
+            "`[]` (none)",
+            "list of components summed into δ, in m/s² (the position channel)",
+        )
+    )
+    out.append(
+        _row(
+            "`attitude`",
+            "`[]` (none)",
+            "list of components summed into d, in the unit of attitude_unit",
+        )
+    )
+    out += ["", "Each component is a table with a `type` (`*`: required key):", ""]
+    out += _head("type", "keys", "meaning")
+    for kind, (keys, meaning) in _DISTURBANCE_TYPES.items():
+        out.append(_row(f'`"{kind}"`', keys or "none", meaning.format(paper=paper)))
+    out += ["", "3-vectors (value, amplitude, frequency, phase, sigma) take a number for all axes."]
+
+    fields = dataclasses.fields(gmod.Gains)
+    _check_documented({f.name for f in fields}, set(_GAIN_KEYS), "[controller]")
+    out += ["", "### `[controller]`", ""]
+    presets = sorted(gmod.PRESETS)
+    out += [
+        f"`gains` names the preset the other keys override: {_names(presets)} "
+        '(default `"default"`). Every other key is a field of `Gains`:',
+        "",
+    ]
+    out += _head("key", *(f"`{p}` preset" for p in presets), "unit", "meaning")
+    fmt = {"derivatives": _names(DERIVATIVE_SOURCES)}
+    for f in fields:
+        unit, meaning = _GAIN_KEYS[f.name]
+        vals = [_toml(getattr(gmod.PRESETS[p], f.name)) for p in presets]
+        out.append(_row(f"`{f.name}`", *vals, unit, meaning.format(**fmt)))
+
+    out += ["", "### `[sensor_noise]`", ""]
+    out += _dataclass_table(scn.SensorNoise, "sensor_noise", {})
+    out += ["", "### `[termination]`", ""]
+    out += _dataclass_table(scn.Termination, "termination", {})
+    return "\n".join(out)
+
+
+def _names(values: Any) -> str:
+    return ", ".join(f'`"{v}"`' for v in values)
+
+
+_LIVE = {
+    "<!-- live:env-spaces -->": _env_spaces,
+    "<!-- live:scenarios -->": _scenarios,
+    "<!-- live:scenario-schema -->": _scenario_schema,
+}
+
+
+@event_priority(100)  # before mkdocstrings reads its options
+def on_config(config: Any, **kwargs: Any) -> Any:
+    """Point mkdocs.yml's ``docs/hooks.py:SphinxRoles`` at this file, so the build
+    finds the extension from any working directory."""
+    plugin = config.plugins.get("mkdocstrings")
+    if plugin is None:
+        return config
+    options = plugin.config.get("handlers", {}).get("python", {}).get("options", {})
+    here = Path(__file__).resolve()
+    options["extensions"] = [
+        f"{here}:SphinxRoles" if isinstance(e, str) and e.endswith("hooks.py:SphinxRoles") else e
+        for e in options.get("extensions", [])
+    ]
+    return config
+
+
 def on_page_markdown(markdown: str, **kwargs: Any) -> str:
-    if "<!-- live:env-spaces -->" in markdown:
-        markdown = markdown.replace("<!-- live:env-spaces -->", _env_spaces())
-    if "<!-- live:scenarios -->" in markdown:
-        markdown = markdown.replace("<!-- live:scenarios -->", _scenarios())
+    for marker, build in _LIVE.items():
+        if marker in markdown:
+            markdown = markdown.replace(marker, build())
     return markdown
+
+
+# ------------------------------------------------- Sphinx roles in docstrings
+
+#: ``:func:`name```, ``:class:`~pkg.mod.Name```, ``:meth:`title <target>```, ...
+SPHINX_ROLE = re.compile(r":(?:py:)?(?:func|class|meth|attr|data|mod|obj|exc|const):`([^`]+)`")
+
+
+def plain_roles(text: str) -> str:
+    """Replace each Sphinx role by the code it names: ``:func:`~a.b``` -> ```b```."""
+
+    def code(m: re.Match[str]) -> str:
+        target = m.group(1).strip()
+        titled = re.fullmatch(r"(.+?)\s*<([^>]+)>", target)
+        if titled:
+            return f"`{titled.group(1)}`"
+        if target.startswith("~"):
+            target = target[1:].rsplit(".", 1)[-1]
+        return f"`{target}`"
+
+    return SPHINX_ROLE.sub(code, text)
+
+
+try:
+    import griffe
+except ImportError:  # pragma: no cover - the docs extra brings griffe
+    griffe = None
+
+if griffe is not None:
+
+    class SphinxRoles(griffe.Extension):
+        """Griffe extension: Sphinx roles in docstrings become plain code."""
+
+        def on_instance(self, *, obj: Any, **kwargs: Any) -> None:
+            doc = getattr(obj, "docstring", None)
+            if doc is not None and ":" in doc.value:
+                doc.value = plain_roles(doc.value)

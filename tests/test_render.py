@@ -221,3 +221,98 @@ def test_missing_viz_extra_message(scenario, monkeypatch, tmp_path):
 
 def _blank_frames() -> list[np.ndarray]:
     return [np.zeros((8, 8, 3), dtype=np.uint8)]
+
+
+# ------------------------------------------------- fixed axes, legend, the CLI
+def _rollout(scenario, steps: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    times = 2.0 * np.arange(steps)
+    return np.stack([_state(scenario, t) for t in times]), times
+
+
+def test_view_limits_hold_the_whole_rollout(scenario):
+    from quadformation.render import view_limits
+
+    states, times = _rollout(scenario)
+    lo, hi = view_limits(scenario, states[:, :, 0:3], times)
+    pos = states[:, :, 0:3].reshape(-1, 3)
+    ref = scenario.reference(times)[0]
+    assert np.all(pos >= lo) and np.all(pos <= hi)
+    assert np.all(ref >= lo) and np.all(ref <= hi)
+    assert np.all(hi - lo >= 4.0)
+
+
+def test_fixed_limits_do_not_rescale(scenario):
+    from quadformation.render import view_limits
+
+    states, times = _rollout(scenario)
+    lo, hi = view_limits(scenario, states[:, :, 0:3], times)
+    r = TeamRenderer(scenario, mode="rgb_array", width=200, height=150, limits=(lo, hi))
+    seen = set()
+    for x, t in zip(states, times, strict=True):
+        r.update(x, t)
+        r.render()
+        ax = r._artists["ax"]
+        seen.add((ax.get_xlim(), ax.get_ylim(), ax.get_zlim()))
+    r.close()
+    assert len(seen) == 1
+    (xlim, ylim, zlim) = seen.pop()
+    np.testing.assert_allclose([xlim, ylim, zlim], np.stack([lo, hi], axis=1))
+
+
+def test_legend_names_agents_centroid_and_reference(scenario):
+    r = TeamRenderer(scenario, mode="rgb_array", width=320, height=240)
+    r.update(_state(scenario, 1.0), 1.0)
+    r.render()
+    labels = [t.get_text() for leg in r._fig.legends for t in leg.get_texts()]
+    r.close()
+    assert labels[: scenario.n_agents] == scenario.agents
+    assert {"team centroid", "leader reference", "formation slot"} <= set(labels)
+
+
+def test_large_team_legend_has_one_drone_entry():
+    sc = load_scenario("random_50")
+    r = TeamRenderer(sc, mode="rgb_array", width=200, height=150)
+    r.render()
+    labels = [t.get_text() for leg in r._fig.legends for t in leg.get_texts()]
+    r.close()
+    assert not any(lbl.startswith("drone_") for lbl in labels)
+    assert any("n = 50" in lbl for lbl in labels)
+
+
+def test_render_frames_and_bad_limits(scenario):
+    from quadformation.render import render_frames
+
+    states, times = _rollout(scenario, steps=5)
+    frames = render_frames(scenario, states, times, every=2, width=160, height=120)
+    assert len(frames) == 3 and frames[0].shape == (120, 160, 3)
+    with pytest.raises(ValueError, match="states"):
+        render_frames(scenario, states[:, :2], times)
+    with pytest.raises(ValueError, match="limits"):
+        TeamRenderer(scenario, mode="rgb_array", limits=([0, 0, 0], [1, -1, 1]))
+
+
+def test_cli_render_takes_benchmark_policies(tmp_path, capsys):
+    from quadformation.cli import main
+
+    out = tmp_path / "hover.gif"
+    argv = ["render", "--seconds", "0.2", "--fps", "10", "--out", str(out)]
+    assert main([*argv, "--policy", "hover"]) == 0
+    assert out.stat().st_size > 0
+    # A model path goes through the benchmark's resolver, which checks the file.
+    assert main([*argv, "--policy", str(tmp_path / "missing.zip")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_render_learned_policy(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from quadformation.benchmark import weights_path
+    from quadformation.cli import main
+
+    try:
+        weights_path("residual-ppo")
+    except FileNotFoundError:
+        pytest.skip("shipped weights not present")
+    out = tmp_path / "residual.gif"
+    argv = ["render", "--policy", "residual-ppo", "--seconds", "0.2", "--fps", "10"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert out.stat().st_size > 0

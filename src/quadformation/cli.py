@@ -1,12 +1,68 @@
-"""The ``quadformation`` command line."""
+"""The quadformation command line: reproduce the paper, benchmark and render policies."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+
+# reST markup that help texts taken from docstrings may carry: roles (:func:`x`),
+# ``literals`` and `interpreted text`.
+_REST_ROLE = re.compile(r":(?:py:)?[a-z]+:`(~?)([^`]*)`")
+_REST_LITERAL = re.compile(r"``([^`]*)``|`([^`]*)`")
+
+
+def plain_text(text: str) -> str:
+    """``text`` without reST markup: roles and backticks dropped, the names kept."""
+    text = _REST_ROLE.sub(
+        lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2), text
+    )
+    return _REST_LITERAL.sub(lambda m: m.group(1) if m.group(1) is not None else m.group(2), text)
+
+
+class _PlainHelpFormatter(argparse.HelpFormatter):
+    """Shows descriptions and argument help as plain text (see :func:`plain_text`)."""
+
+    def _format_text(self, text: str) -> str:
+        return super()._format_text(plain_text(text))
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        return plain_text(super()._expand_help(action))
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # Keep hyphenated names (expert-no-observer) on one line.
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose help is plain text; subcommands inherit the class."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _PlainHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be >= 1")
+    return value
+
+
+def _policy_names() -> list[str]:
+    """The policy names of the benchmark: the analytic ones, then the shipped SB3 ones."""
+    from .benchmark import LEARNED_POLICIES
+    from .policies import POLICIES
+
+    return [*POLICIES, *LEARNED_POLICIES]
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -34,23 +90,31 @@ def _benchmark(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .benchmark import resolve_policy
     from .formation_v0 import parallel_env
-    from .policies import make_policy
-    from .render import write_video
+    from .render import render_frames, write_video
 
     overrides = {"time": {"duration": args.seconds}} if args.seconds else {}
-    env = parallel_env(scenario=args.scenario, render_mode="rgb_array", **overrides)
+    env = parallel_env(scenario=args.scenario, **overrides)
     obs, _ = env.reset(seed=args.seed)
-    policy = make_policy(args.policy, env)
+    # The benchmark's resolver: the same names, model paths and checks.
+    policy = resolve_policy(args.policy, env.core)
+    agents = env.possible_agents
     every = max(1, round(1.0 / (args.fps * env.scenario.time.control_period)))
-    frames = [env.render()]
-    k = 0
+    # Record the whole rollout first, so the video's axes can hold all of it.
+    states = [env.core.state.x[0].copy()]
+    times = [float(env.core.state.t[0])]
     while env.agents:
-        obs, *_ = env.step(policy(obs))
-        k += 1
-        if k % every == 0 and env.agents:
-            frames.append(env.render())
+        acts = policy.act(np.stack([obs[a] for a in agents]))
+        obs, *_ = env.step({a: acts[i] for i, a in enumerate(agents)})
+        if env.agents:
+            states.append(env.core.state.x[0].copy())
+            times.append(float(env.core.state.t[0]))
+    scenario = env.scenario
     env.close()
+    frames = render_frames(scenario, np.stack(states), np.asarray(times), every=every)
     path = write_video(frames, args.out, fps=args.fps)
     print(f"wrote {path} ({len(frames)} frames)")
     return 0
@@ -81,7 +145,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="quadformation", description=__doc__)
+    p = _Parser(prog="quadformation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Section 4 (figures + metrics)")
@@ -90,34 +154,98 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_reproduce)
 
+    names = ", ".join(_policy_names())
     b = sub.add_parser("benchmark", help="benchmark policies on scenario suites")
-    b.add_argument("--policies", default="expert,expert-no-observer,linear-consensus,hover")
+    b.add_argument(
+        "--policies",
+        default="expert,expert-no-observer,linear-consensus,hover",
+        help=f"comma-separated policies, each one of {names} or a path to an SB3 model "
+        "(.zip) (default: %(default)s)",
+    )
     b.add_argument("--scenarios", default="paper", help="suite (paper, stress, all) or a,b,c")
-    b.add_argument("--episodes", type=int, default=8)
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--out", default="results/benchmark")
-    b.add_argument("--no-progress", action="store_true")
+    b.add_argument(
+        "--episodes", type=int, default=8, help="episodes per policy and scenario (default: 8)"
+    )
+    b.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    b.add_argument(
+        "--out", default="results/benchmark", help="output directory (default: %(default)s)"
+    )
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_benchmark)
 
-    v = sub.add_parser("render", help="record a video of a policy flying a scenario")
-    v.add_argument("--scenario", default="paper")
-    v.add_argument("--policy", default="expert")
-    v.add_argument("--out", default="run.mp4", help=".mp4 or .gif")
-    v.add_argument("--fps", type=int, default=25)
-    v.add_argument("--seconds", type=float, default=None, help="episode length override (s)")
-    v.add_argument("--seed", type=int, default=0)
+    v = sub.add_parser(
+        "render",
+        help="record a video of a policy flying a scenario",
+        description="Fly one episode with a policy and write it as a video: the drones, "
+        "their thrust axes and trails, the team centroid, the formation slots and the "
+        "leader reference, on axes fixed over the whole episode.",
+    )
+    v.add_argument(
+        "--scenario",
+        default="paper",
+        help="a shipped scenario (list them with: quadformation scenarios) or a path to "
+        "a TOML scenario file (default: paper)",
+    )
+    v.add_argument(
+        "--policy",
+        default="expert",
+        help=f"the policy that flies: one of {names} (the names quadformation benchmark "
+        "takes; residual-ppo and ppo are the shipped SB3 weights and need the rl extra), "
+        "or a path to an SB3 model (.zip) (default: expert)",
+    )
+    v.add_argument(
+        "--out",
+        default="run.mp4",
+        help="output file, .mp4 (H.264) or .gif; the suffix picks the format (default: run.mp4)",
+    )
+    v.add_argument(
+        "--fps",
+        type=_positive_int,
+        default=25,
+        help="frames per second of the video; one frame is drawn every "
+        "round(1 / (fps * control period)) env steps (default: 25)",
+    )
+    v.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="episode length override in seconds (default: the scenario's duration)",
+    )
+    v.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="reset seed: initial conditions, parameters, disturbances, noise (default: 0)",
+    )
     v.set_defaults(func=_render)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=_scenarios)
 
     m = sub.add_parser("simulate", help="run the expert once and print its metrics")
-    m.add_argument("--scenario", default="paper")
-    m.add_argument("--plant", default="coupled", choices=["coupled", "ideal"])
+    m.add_argument(
+        "--scenario", default="paper", help="scenario name or TOML path (default: paper)"
+    )
+    m.add_argument(
+        "--plant",
+        default="coupled",
+        choices=["coupled", "ideal"],
+        help="coupled: attitude loop in the plant; ideal: the thrust vector applied exactly",
+    )
     m.add_argument("--gains", default=None, help="default or paper (default: the scenario's)")
-    m.add_argument("--derivative", default=None, choices=["none", "levant", "linear"])
-    m.add_argument("--control-period", type=float, default=None)
-    m.add_argument("--seed", type=int, default=None)
+    m.add_argument(
+        "--derivative",
+        default=None,
+        choices=["none", "levant", "linear"],
+        help="source of the desired attitude's derivatives (default: the gains')",
+    )
+    m.add_argument(
+        "--control-period",
+        type=float,
+        default=None,
+        help="control period in seconds (default: the scenario's)",
+    )
+    m.add_argument("--seed", type=int, default=None, help="reset seed (default: unseeded)")
     m.set_defaults(func=_simulate)
     return p
 

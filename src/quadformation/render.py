@@ -17,8 +17,15 @@ What the image shows (world frame, z up, metres):
 * the formation slots ``p_ref(t) + Δ_i − mean(Δ)`` as hollow markers;
 * the leader reference point and its path over ``[t − 5 s, t + 5 s]`` (clipped
   at ``t = 0``), dashed;
+* the team centroid (mean of the drones' positions), which tracks the reference;
 * each drone's recent trail (the last ``trail_length`` updates);
-* the time in the title.
+* the time in the title and a legend beside the axes.
+
+By default the view follows the team: each frame's axes hold that frame's
+drones, reference and slots. A video should not rescale from frame to frame:
+:func:`view_limits` gives axes that hold a whole recorded rollout, and
+``TeamRenderer(..., limits=...)`` keeps them fixed (:func:`render_frames` does
+both, for ``quadformation render``).
 """
 
 from __future__ import annotations
@@ -36,7 +43,15 @@ from ._types import ATT, POS, STATE_DIM
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["RENDER_MODES", "VIDEO_SUFFIXES", "TeamRenderer", "thrust_axes", "write_video"]
+__all__ = [
+    "RENDER_MODES",
+    "VIDEO_SUFFIXES",
+    "TeamRenderer",
+    "render_frames",
+    "thrust_axes",
+    "view_limits",
+    "write_video",
+]
 
 logger = logging.getLogger("quadformation.render")
 
@@ -49,6 +64,8 @@ _PATH_WINDOW = 5.0  # s, reference path drawn over t ± this
 _PATH_SAMPLES = 101
 _THRUST_LINE = 0.6  # m, drawn length of the thrust axis
 _DPI = 100
+_LEGEND_AGENTS = 8  # up to this many agents, one legend entry per drone
+_AXES_WIDTH = 0.72  # fraction of the figure width left of the legend
 
 
 def _import_matplotlib() -> Any:
@@ -116,6 +133,8 @@ class TeamRenderer:
             window; offscreen, with one log message, when there is no display).
         width, height: image size in pixels.
         trail_length: number of past :meth:`update` positions kept per drone.
+        limits: ``(low, high)`` corners (m) of fixed axes, e.g. from
+            :func:`view_limits`; None (default) lets the view follow the team.
 
     Call :meth:`update` with each new state, then :meth:`render`. One figure is
     created on the first render and reused; its artists are updated in place.
@@ -129,6 +148,7 @@ class TeamRenderer:
         width: int = 640,
         height: int = 480,
         trail_length: int = 150,
+        limits: tuple[Any, Any] | None = None,
     ) -> None:
         if mode not in RENDER_MODES:
             raise ValueError(f"mode={mode!r} is not one of {list(RENDER_MODES)}")
@@ -141,6 +161,7 @@ class TeamRenderer:
             or trail_length < 0
         ):
             raise ValueError(f"trail_length={trail_length!r}: expected a whole number >= 0")
+        self.limits = _check_limits(limits)
         self.scenario = scenario
         self.mode = mode
         self.width = int(width)
@@ -242,8 +263,16 @@ class TeamRenderer:
 
             self._fig = Figure(figsize=size, dpi=_DPI)
             self._canvas = FigureCanvasAgg(self._fig)
-        ax = self._fig.add_axes((0.0, 0.02, 1.0, 0.9), projection="3d")
-        ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.95)
+        ax = self._fig.add_axes((0.0, 0.02, _AXES_WIDTH, 0.9), projection="3d")
+        if self.limits is None:
+            ax.set_box_aspect((1.0, 1.0, 1.0), zoom=0.95)
+        else:
+            # Fixed axes: one metre is as long on every axis.
+            lo, hi = self.limits
+            ax.set_box_aspect(tuple(hi - lo), zoom=0.95)
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_zlim(lo[2], hi[2])
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
@@ -251,14 +280,29 @@ class TeamRenderer:
         colors = [f"C{i % 10}" for i in range(self._n)]
         empty = np.empty(0)
         a: dict[str, Any] = {"ax": ax}
-        (a["path"],) = ax.plot(empty, empty, empty, "--", color="0.35", lw=1.0)
+        (a["path"],) = ax.plot(
+            empty,
+            empty,
+            empty,
+            "--",
+            color="0.35",
+            lw=1.0,
+            label=f"reference, t ± {_PATH_WINDOW:g} s",
+        )
         (a["ref"],) = ax.plot(
-            empty, empty, empty, "*", color="k", ms=11, ls="none", label="reference"
+            empty, empty, empty, "*", color="k", ms=11, ls="none", label="leader reference"
         )
+        (a["centroid"],) = ax.plot(
+            empty, empty, empty, "P", color="k", mfc="w", ms=9, mew=1.5, ls="none",
+            label="team centroid",
+        )  # fmt: skip
         (a["slots"],) = ax.plot(
-            empty, empty, empty, "o", mfc="none", mec="0.3", ms=9, mew=1.2, ls="none"
+            empty, empty, empty, "o", mfc="none", mec="0.3", ms=9, mew=1.2, ls="none",
+            label="formation slot",
+        )  # fmt: skip
+        (a["edges"],) = ax.plot(
+            empty, empty, empty, "-", color="0.55", lw=0.8, label="communication link"
         )
-        (a["edges"],) = ax.plot(empty, empty, empty, "-", color="0.55", lw=0.8)
         a["trails"] = [
             ax.plot(empty, empty, empty, "-", color=c, lw=1.0, alpha=0.6)[0] for c in colors
         ]
@@ -269,6 +313,29 @@ class TeamRenderer:
         ]
         a["title"] = ax.set_title("")
         self._artists = a
+        self._legend(a)
+
+    def _legend(self, a: dict[str, Any]) -> None:
+        """Legend right of the axes: the drones (one entry each for a small team,
+        else one entry), then centroid, reference, its path, slots and links."""
+        from matplotlib.lines import Line2D
+
+        if self._n <= _LEGEND_AGENTS:
+            drones = list(a["drones"])
+        else:
+            drones = [
+                Line2D([], [], marker="o", color="0.4", ls="none", ms=7,
+                       label=f"drones (n = {self._n}, one colour each)")
+            ]  # fmt: skip
+        handles = [*drones, a["centroid"], a["ref"], a["path"], a["slots"], a["edges"]]
+        self._fig.legend(
+            handles=handles,
+            labels=[h.get_label() for h in handles],
+            loc="center left",
+            bbox_to_anchor=(_AXES_WIDTH + 0.04, 0.5),
+            fontsize=7,
+            frameon=False,
+        )
 
     def _draw_content(self) -> None:
         a = self._artists
@@ -278,18 +345,22 @@ class TeamRenderer:
         path = np.asarray(self.scenario.reference(times)[0], dtype=np.float64)
         slots = ref_pos + self._slot_offsets
 
-        # View cube: centred on the mean of drones and reference, holding drones,
-        # reference and slots, never smaller than _MIN_SPAN.
         if self._x is not None:
             pos = self._x[:, POS]
             pts = np.vstack([pos, ref_pos[None]])
         else:
             pos = np.empty((0, 3))
             pts = ref_pos[None]
-        centre = pts.mean(axis=0)
-        reach = np.abs(np.vstack([pts, slots]) - centre).max()
-        half = max(_MIN_SPAN / 2.0, 1.15 * reach + 0.5)
-        lo, hi = centre - half, centre + half
+        if self.limits is not None:
+            lo, hi = self.limits
+            half = 0.5 * float(np.max(hi - lo))
+        else:
+            # View cube: centred on the mean of drones and reference, holding drones,
+            # reference and slots, never smaller than _MIN_SPAN.
+            centre = pts.mean(axis=0)
+            reach = np.abs(np.vstack([pts, slots]) - centre).max()
+            half = max(_MIN_SPAN / 2.0, 1.15 * reach + 0.5)
+            lo, hi = centre - half, centre + half
 
         def clip(p: np.ndarray) -> np.ndarray:
             # 3-D lines are not clipped to the axes box; hide what lies outside.
@@ -298,9 +369,10 @@ class TeamRenderer:
             return p
 
         ax = a["ax"]
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_zlim(lo[2], hi[2])
+        if self.limits is None:
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_zlim(lo[2], hi[2])
         _set(a["path"], clip(path))
         _set(a["ref"], ref_pos[None])
         _set(a["slots"], slots)
@@ -313,12 +385,13 @@ class TeamRenderer:
             else:
                 _set(a["edges"], np.empty((0, 3)))
             trail = clip(np.stack(self._trail, axis=1)) if self._trail else None
+            _set(a["centroid"], clip(pos.mean(axis=0, keepdims=True)))
             for i in range(self._n):
                 _set(a["drones"][i], pos[i : i + 1])
                 _set(a["thrust"][i], np.stack([pos[i], tips[i]]))
                 _set(a["trails"][i], trail[i] if trail is not None else np.empty((0, 3)))
         else:
-            for art in (a["edges"], *a["drones"], *a["thrust"], *a["trails"]):
+            for art in (a["edges"], a["centroid"], *a["drones"], *a["thrust"], *a["trails"]):
                 _set(art, np.empty((0, 3)))
         a["title"].set_text(f"{self.scenario.name}   t = {t:6.2f} s")
 
@@ -336,6 +409,105 @@ class TeamRenderer:
 
 def _set(line: Any, pts: np.ndarray) -> None:
     line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+
+
+def _check_limits(limits: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    if limits is None:
+        return None
+    try:
+        lo, hi = (np.asarray(c, dtype=np.float64) for c in limits)
+    except (TypeError, ValueError):
+        lo = hi = np.full(0, np.nan)
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
+        raise ValueError(f"limits={limits!r}: expected (low, high), two finite 3-vectors (m)")
+    if np.any(hi <= lo):
+        raise ValueError(f"limits={limits!r}: every high must exceed its low")
+    return lo.copy(), hi.copy()
+
+
+def view_limits(
+    scenario: Scenario, positions: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Axes corners ``(low, high)`` (m) that hold a whole rollout.
+
+    Args:
+        scenario: the scenario flown (its reference and formation slots are included).
+        positions: ``(T, n, 3)`` drone positions over the rollout (non-finite
+            samples are ignored).
+        times: ``(T,)`` times (s) of those samples.
+
+    The box holds every drone position, the reference over ``[t_0, t_end]`` and the
+    slots around it, with a 10 % margin (at least 0.5 m); no axis is shorter than
+    4 m or than half the longest.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    t = t[np.isfinite(t)]
+    t0, t1 = (float(t.min()), float(t.max())) if t.size else (0.0, 0.0)
+    samples = np.linspace(t0, t1, max(_PATH_SAMPLES, int(t1 - t0) * 10 + 1))
+    ref = np.asarray(scenario.reference(samples)[0], dtype=np.float64).reshape(-1, 3)
+    offsets = np.asarray(scenario.offsets, dtype=np.float64)
+    slots = (ref[:, None, :] + (offsets - offsets.mean(axis=0))[None]).reshape(-1, 3)
+    pts = np.vstack([pos, ref, slots])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = np.maximum(0.1 * (hi - lo), 0.5)
+    lo, hi = lo - pad, hi + pad
+    # Widen short axes (never narrower than half the longest, nor than _MIN_SPAN), so
+    # a flat rollout does not draw as a thin slab; one metre stays one metre.
+    span = max(_MIN_SPAN, 0.5 * float(np.max(hi - lo)))
+    short = (hi - lo) < span
+    mid = 0.5 * (lo + hi)
+    lo = np.where(short, mid - span / 2.0, lo)
+    hi = np.where(short, mid + span / 2.0, hi)
+    return lo, hi
+
+
+def render_frames(
+    scenario: Scenario,
+    states: np.ndarray,
+    times: np.ndarray,
+    *,
+    every: int = 1,
+    width: int = 640,
+    height: int = 480,
+    trail_length: int = 150,
+) -> list[np.ndarray]:
+    """Frames of a recorded rollout, on axes fixed over the whole of it.
+
+    Args:
+        scenario: the scenario flown.
+        states: ``(T, n, 12)`` plant states, one per control period.
+        times: ``(T,)`` their times (s).
+        every: draw every ``every``-th state (all of them feed the trails).
+        width, height, trail_length: as for :class:`TeamRenderer`.
+
+    Returns:
+        ``(height, width, 3)`` uint8 images, for :func:`write_video`.
+    """
+    x = np.asarray(states, dtype=np.float64)
+    t = np.asarray(times, dtype=np.float64)
+    if x.ndim != 3 or x.shape[1:] != (scenario.n_agents, STATE_DIM) or t.shape != x.shape[:1]:
+        raise ValueError(
+            f"states {x.shape} and times {t.shape}: expected (T, {scenario.n_agents}, "
+            f"{STATE_DIM}) and (T,)"
+        )
+    if isinstance(every, bool) or not isinstance(every, int | np.integer) or every < 1:
+        raise ValueError(f"every={every!r}: expected a whole number >= 1")
+    limits = view_limits(scenario, x[:, :, POS], t)
+    r = TeamRenderer(
+        scenario, mode="rgb_array", width=width, height=height,
+        trail_length=trail_length, limits=limits,
+    )  # fmt: skip
+    frames = []
+    try:
+        for k in range(x.shape[0]):
+            r.update(x[k], float(t[k]))
+            if k % every == 0:
+                frames.append(r.render())
+    finally:
+        r.close()
+    return frames
 
 
 # ------------------------------------------------------------------- video

@@ -679,6 +679,8 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
 
     A crashed or diverged run is drawn up to its last finite sample, with the
     crash time and reason in every title and a vertical line at the crash.
+    Positions are labelled x, y, z (world frame, z up); legends sit outside the
+    axes so they cover no data.
     """
     plt = _pyplot()
     directory = Path(directory)
@@ -701,14 +703,15 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
             ax.axvline(crash_t, color="red", lw=1.0, ls=":", label=f"crash ({ro.crashed})")
 
     def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
+        if fig.get_layout_engine() is None:
+            fig.tight_layout()
         p = directory / name
         fig.savefig(p, dpi=dpi)
         plt.close(fig)
         paths.append(p)
 
     # Figure 2: 3-D trajectories.
-    fig = plt.figure(figsize=(7.0, 6.0))
+    fig = plt.figure(figsize=(8.5, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     for i in range(n):
         ax.plot(
@@ -717,39 +720,39 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
         ax.scatter(*pos[0, i], color=colors[i], marker="o", s=30)
         ax.scatter(*pos[-1, i], color=colors[i], marker="x", s=30)
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.0, label="leader reference χ_d")
-    ax.set_xlabel("p [m]")
-    ax.set_ylabel("q [m]")
-    ax.set_zlabel("r [m]")
-    ax.legend(loc="upper left", fontsize=8, title="o start, x end", title_fontsize=8)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    fig.legend(loc="outside right upper", fontsize=9, title="o start, x end", title_fontsize=9)
     ax.set_title("Fig. 2: 3-D trajectories\n" + full_title, fontsize=9)
     save(fig, "fig2_trajectories_3d.png")
 
     # Figure 3: positions.
-    fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True)
-    for k, (ax, name) in enumerate(zip(axes, ("p", "q", "r"), strict=True)):
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 7.0), sharex=True, layout="constrained")
+    for k, (ax, name) in enumerate(zip(axes, ("x", "y", "z"), strict=True)):
         for i in range(n):
             ax.plot(t, pos[:, i, k], color=colors[i], lw=1.1, label=sc.agents[i])
-        ax.plot(t, ref[:, k], "k--", lw=1.0, label="leader reference")
+        ax.plot(t, ref[:, k], "k--", lw=1.0, label="leader reference χ_d")
         mark_crash(ax)
         ax.set_ylabel(f"{name} [m]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=n + 2, loc="best")
+    _outside_legend(fig, axes[0], loc="outside right upper")
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title("Fig. 3: positions\n" + full_title, fontsize=9)
+    fig.suptitle("Fig. 3: positions\n" + full_title, fontsize=9)
     save(fig, "fig3_positions.png")
 
     # Figure 4: attitudes.
     att = np.degrees(ro.attitudes[:last])
-    fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(9.0, 7.0), sharex=True, layout="constrained")
     for k, (ax, name) in enumerate(zip(axes, ("φ", "θ", "ψ"), strict=True)):
         for i in range(n):
             ax.plot(t, att[:, i, k], color=colors[i], lw=1.1, label=sc.agents[i])
         mark_crash(ax)
         ax.set_ylabel(f"{name} [deg]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=n + 1, loc="best")
+    _outside_legend(fig, axes[0], loc="outside right upper")
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title("Fig. 4: attitudes\n" + full_title, fontsize=9)
+    fig.suptitle("Fig. 4: attitudes\n" + full_title, fontsize=9)
     save(fig, "fig4_attitudes.png")
 
     # Figure 5: adjacent distances along the graph edges.
@@ -772,10 +775,20 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
     ax.set_title("Fig. 5: adjacent distances\n" + full_title, fontsize=9)
     save(fig, "fig5_adjacent_distances.png")
 
-    # Figures 6 and 7: estimated vs true lumped disturbances.
+    # Figures 6 and 7: estimated vs true lumped disturbances. One style for every
+    # panel (the column title names the agent): the raw estimate as a light band
+    # (it chatters every sample), the true value thin black, its moving mean on top.
     ideal = ro.config.get("plant") == "ideal"
     for fname, est, true, sym, unit, figno, extra in (
-        ("fig6_position_disturbances.png", ro.delta_hat, ro.delta_true, "δ", "m/s²", 6, ""),
+        (
+            "fig6_position_disturbances.png",
+            ro.delta_hat,
+            ro.delta_true,
+            r"\delta",
+            "m/s²",
+            6,
+            _resolution_note(ro),
+        ),
         (
             "fig7_attitude_disturbances.png",
             ro.dprime_hat,
@@ -783,40 +796,99 @@ def plot_rollout(ro: Rollout, directory: str | Path, title: str, *, dpi: int = 1
             "d'",
             "rad/s²",
             7,
-            " (ideal plant: no attitude loop, observer (30) not run, d̂' ≡ 0)" if ideal else "",
+            "\n(ideal plant: no attitude loop, observer (30) not run, estimate ≡ 0)"
+            if ideal
+            else "",
         ),
     ):
-        axes_names = ("p", "q", "r") if figno == 6 else ("φ", "θ", "ψ")
+        axes_names = ("x", "y", "z") if figno == 6 else (r"\phi", r"\theta", r"\psi")
+        hat = r"\hat{\delta}" if figno == 6 else r"\hat{d}'"
         avg_s = 1.0  # s, moving mean that shows the estimate under its chatter
         avg = max(1, round(avg_s / float(ro.t[1] - ro.t[0]))) if len(ro.t) > 1 else 1
-        fig, axes = plt.subplots(3, n, figsize=(11.0, 7.5), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(
+            3, n, figsize=(11.0, 8.0), sharex=True, squeeze=False, layout="constrained"
+        )
         for i in range(n):
             for k in range(3):
                 ax = axes[k, i]
-                ax.plot(t, est[:last, i, k], color=colors[i], lw=0.8, label=f"estimate {sym}̂")
-                ax.plot(t, true[:last, i, k], "k--", lw=1.0, label=f"true {sym}")
+                ax.plot(
+                    t,
+                    est[:last, i, k],
+                    color="tab:blue",
+                    lw=0.7,
+                    alpha=0.55,
+                    zorder=1,
+                    label=f"estimate ${hat}$, every sample (chatters)",
+                )
                 ax.plot(
                     t,
                     _moving_mean(est[:last, i, k], avg),
-                    color="k",
-                    lw=0.8,
-                    alpha=0.7,
-                    label=f"{sym}̂, {avg_s:g} s moving mean",
+                    color="tab:orange",
+                    lw=1.8,
+                    zorder=4,
+                    label=f"${hat}$, {avg_s:g} s moving mean",
                 )
+                # Solid and thin: the true d' chatters with the torque, and a dashed
+                # line would turn it into a band hiding the moving mean.
+                ax.plot(t, true[:last, i, k], color="k", lw=0.9, zorder=3, label=f"true ${sym}$")
                 mark_crash(ax)
                 ax.grid(alpha=0.3)
                 if i == 0:
-                    ax.set_ylabel(f"{sym}_{axes_names[k]} [{unit}]")
+                    comp = sym[:-1] if sym.endswith("'") else sym
+                    prime = "'" if sym.endswith("'") else ""
+                    ax.set_ylabel(f"${comp}{prime}_{{{axes_names[k]}}}$ [{unit}]")
                 if k == 0:
                     ax.set_title(sc.agents[i], fontsize=9)
                 if k == 2:
                     ax.set_xlabel("time [s]")
                 _robust_ylim(ax, t, true[:last, i, k], est[:last, i, k])
-        axes[0, 0].legend(fontsize=7)
+        _outside_legend(fig, axes[0, 0], loc="outside lower center", ncol=4)
         name = "position disturbances δ" if figno == 6 else "attitude lumped disturbances d'"
-        fig.suptitle(f"Fig. {figno}: estimated vs true {name}{extra}\n{full_title}", fontsize=9)
+        fig.suptitle(f"Fig. {figno}: estimated vs true {name}\n{full_title}{extra}", fontsize=9)
         save(fig, fname)
     return paths
+
+
+def _outside_legend(fig: Any, ax: Any, *, loc: str, ncol: int = 1) -> None:
+    """A figure legend of ``ax``'s lines outside every axes (constrained layout), with
+    opaque, thick handles so each style reads at the figures' 110 dpi."""
+    handles, labels = ax.get_legend_handles_labels()
+    leg = fig.legend(handles, labels, loc=loc, ncol=ncol, fontsize=9, framealpha=1.0)
+    for h in leg.legend_handles:
+        if hasattr(h, "set_linewidth"):
+            h.set_linewidth(2.2)
+        if hasattr(h, "set_alpha"):
+            h.set_alpha(1.0)
+
+
+def _resolution_note(ro: Rollout) -> str:
+    """Fig. 6's subtitle: why δ̂ chatters around δ instead of following it.
+
+    The Euler-discretised observer (20) moves δ̂ by exactly ±λ2·Tc per control
+    period; when Table 1's sinusoid is smaller than that step, δ̂ can only chatter
+    between two multiples of it (docs/reproduction.md, section 6).
+    """
+    gains = ro.config.get("gains", {})
+    lam2 = gains.get("lambda2")
+    tc = ro.config.get("control_period")
+    if not gains.get("position_observer", True) or lam2 is None or tc is None:
+        return ""
+    res = float(lam2) * float(tc)
+    comps = getattr(ro.scenario.position_disturbance, "components", ())
+    amps = [float(a) for c in comps for a in np.atleast_1d(getattr(c, "amplitude", ())) if a > 0.0]
+    only_sines = bool(amps) and all(hasattr(c, "amplitude") for c in comps)
+    if only_sines and max(amps) < res:
+        size = f"{min(amps) * 1e3:g}–{max(amps) * 1e3:g} mm/s²"
+        return (
+            f"\n$\\hat{{\\delta}}$ moves by ±λ2·Tc = {res:g} m/s² per control period, more than"
+            f" the true δ ({size}): it chatters at the discrete observer's resolution\n"
+            "instead of following δ. Expected, not an observer failure"
+            " (docs/reproduction.md, section 6)."
+        )
+    return (
+        f"\n$\\hat{{\\delta}}$ moves by ±λ2·Tc = {res:g} m/s² per control period"
+        " (the observer's resolution)."
+    )
 
 
 def plot_error_vs_time(rollouts: dict[str, Rollout], path: str | Path, *, dpi: int = 110) -> Path:

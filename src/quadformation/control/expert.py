@@ -5,9 +5,12 @@ Position loop (acceleration and thrust_torque modes), per agent i and axis::
     (23)  u_i = −Σ_j a_ij [k_p sig^{α1}(p_i − p_j − Δ_ij) + k_d sig^{α2}(v_i − v_j)]
                 − b_i [k_p sig^{α1}(p_i − χ_d − Δ_i + Δ̄) + k_d sig^{α2}(v_i − χ̇_d)]
                 + χ̈_d − δ̂_i
-    (20)  finite-time observer of δ_i on v̇_i = ū_i + δ_i, using the realised
-          control ū_i of the last period (NOTES.md), Euler-discretised at the
-          control period.
+    (20)  finite-time observer of δ_i on v̇_i = ū_i + δ_i, Euler-discretised at
+          the control period. It is fed the realised control ū_i of the last
+          period (the observation's ``realised_control``, (10) averaged over the
+          period), not the command u_i: the attitude loop realises u_i only
+          approximately, and with u_i the observer would count that tracking
+          error u_i − ū_i as part of δ_i.
 
 Attitude loop (thrust_torque mode only; in acceleration mode the world runs it
 at the physics rate): (26) → T_d, Φ_d; derivative source; (30) and (32).
