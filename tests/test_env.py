@@ -160,7 +160,8 @@ def test_crash_terminates_with_reason() -> None:
         if any(term.values()):
             break
     assert all(term.values())
-    assert infos["drone_0"]["crash_reason"] == "tilt"
+    assert infos["drone_0"]["crash_code"] == qf.CrashCode.TILT
+    assert qf.CRASH_REASONS[infos["drone_0"]["crash_code"]] == "tilt"
     assert env.agents == []
 
 
@@ -183,7 +184,7 @@ def test_a_diverged_plant_is_observed_as_zeros_and_terminated(num_envs: int) -> 
     changed = obs[1] != clean[1]
     assert changed.any() and np.all(obs[1][changed] == 0.0)
     obs, _, term, _, info = core.step(np.zeros((num_envs, 3, 3), np.float32))
-    assert np.all(np.isfinite(obs)) and term[1] and info["crash_reason"][1] == 1
+    assert np.all(np.isfinite(obs)) and term[1] and info["crash_code"][1] == qf.CrashCode.NON_FINITE
     assert not term[others].any()
 
 

@@ -81,12 +81,13 @@ def test_sb3_crash_sets_terminal_not_truncated() -> None:
             break
     assert dones.all()
     assert infos[0]["TimeLimit.truncated"] is False
-    assert infos[0]["crash_reason"] == "tilt"
+    assert infos[0]["crash_code"] == qf.CrashCode.TILT
 
 
 def test_gymnasium_vector_same_step_autoreset() -> None:
-    vec = gymnasium.make_vec(qf.FORMATION_V0, num_envs=3, **SHORT)
-    assert vec.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
+    same_step = gymnasium.vector.AutoresetMode.SAME_STEP
+    vec = gymnasium.make_vec(qf.FORMATION_V0, num_envs=3, autoreset_mode=same_step, **SHORT)
+    assert vec.metadata["autoreset_mode"] == same_step
     obs, _ = vec.reset(seed=4)
     acts = np.zeros((3, 9), np.float32)
     for _ in range(50):

@@ -6,15 +6,20 @@ Importing the package registers ``quadformation/Formation-v0`` with PettingZoo
 
 from __future__ import annotations
 
+from importlib import metadata as _metadata
 from typing import Any
 
+from .codes import CRASH_REASONS, CrashCode
 from .control.gains import Gains
 from .policies import ExpertPolicy, make_policy
 from .registration import FORMATION_V0, register_envs
 from .rollout import Rollout, simulate
 from .scenario import Scenario, list_scenarios, load_scenario
 
-__version__ = "0.1.0"
+try:  # the one release number is pyproject.toml's, read from the installed metadata
+    __version__ = _metadata.version("quadformation")
+except _metadata.PackageNotFoundError:  # pragma: no cover - source tree without an install
+    __version__ = "0+unknown"
 
 
 def make_vec_core(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:
@@ -42,7 +47,9 @@ def make_sb3_vec_env(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: A
 register_envs()
 
 __all__ = [
+    "CRASH_REASONS",
     "FORMATION_V0",
+    "CrashCode",
     "ExpertPolicy",
     "Gains",
     "Rollout",

@@ -107,7 +107,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from . import metrics, world
-from .envs.core import CRASH_REASONS, FormationCore
+from .codes import CRASH_REASONS
+from .envs.core import FormationCore
 from .envs.core import build_core as make_core
 from .policies import POLICIES, ExpertPolicy, combine_residual, make_policy
 from .scenario import Scenario, list_scenarios, load_scenario
@@ -564,13 +565,13 @@ def run_episodes(
         ret[m] += rew.mean(axis=1)[m]
         effort[m] += np.einsum("bia,bia->bi", a, a, dtype=np.float64).mean(axis=1)[m]
         peak[m] = np.fmax(peak[m], s.peak[m, :, 0].max(axis=1))
-        ef[k + 1, m] = info["formation_error"][m]
-        ec[k + 1, m] = info["centroid_error"][m]
+        ef[k + 1, m] = info["formation_error_measured"][m]  # uncapped: NaN stays NaN
+        ec[k + 1, m] = info["centroid_error_measured"][m]
         if pairs.size:
             min_sep[m] = np.fmin(min_sep[m], _min_pair_distance(s.x[m, :, 0:3], pairs))
         steps[m] += 1
         ended = m & (term | trunc)
-        reason[ended] = info["crash_reason"][ended]
+        reason[ended] = info["crash_code"][ended]
         alive = m & ~ended
         if not alive.any():
             break

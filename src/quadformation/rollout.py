@@ -12,9 +12,10 @@ import numpy as np
 
 from . import metrics
 from ._types import FloatArray
+from .codes import CRASH_REASONS
 from .control.expert import ExpertCore
 from .control.gains import Gains, get_gains
-from .envs.core import CRASH_REASONS, FormationCore
+from .envs.core import FormationCore
 from .scenario import Scenario, load_scenario
 from .world import team_errors
 
@@ -107,6 +108,26 @@ def _nominal(scenario: Scenario) -> np.ndarray:
     return np.array([v.mass, v.gravity, *v.inertia, v.arm_length, v.moment_factor])
 
 
+#: Most logged (sample, agent) pairs of one rollout: each holds 30 float64 (240 bytes),
+#: so the logs stay under about 1.9 GB (the paper's run logs 4001 × 3).
+MAX_LOG_ENTRIES = 8_000_000
+_LOG_BYTES_PER_ENTRY = 30 * 8  # 9 (T, n, 3) logs and 3 (T, n) logs of float64
+
+
+def _check_log_size(sc: Scenario) -> None:
+    """Refuse a rollout whose preallocated logs would exceed MAX_LOG_ENTRIES."""
+    samples = sc.time.max_cycles + 1
+    entries = samples * sc.n_agents
+    if entries > MAX_LOG_ENTRIES:
+        raise ValueError(
+            f"simulate: duration={sc.time.duration:g} s at control_period="
+            f"{sc.time.control_period:g} s logs {samples} samples × {sc.n_agents} agents = "
+            f"{entries} entries ({entries * _LOG_BYTES_PER_ENTRY / 1e9:.1f} GB); allowed at "
+            f"most {MAX_LOG_ENTRIES} entries ({MAX_LOG_ENTRIES * _LOG_BYTES_PER_ENTRY / 1e9:.1f}"
+            " GB): shorten the duration, lengthen the control period, or step an env instead"
+        )
+
+
 def make_expert(core: FormationCore, gains: Gains | None = None) -> ExpertCore:
     """The expert for a core's scenario, action mode and scaling."""
     g = gains or core.scenario.gains
@@ -171,6 +192,7 @@ def simulate(
         g = g.replace(derivative=derivative)
     ctrl = {"gains": "default", **g.as_dict()}
     sc = sc.replace(time=time, controller=ctrl)
+    _check_log_size(sc)
     core = FormationCore(sc, 1, action_mode=action_mode, inner_loop=PLANTS[plant])
     n = sc.n_agents
     if policy == "expert":
@@ -244,12 +266,12 @@ def simulate(
         if core.mode == "acceleration":
             log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
         record(k + 1)
-        e_f[k + 1] = info["formation_error"][0]  # computed by the step itself
-        e_c[k + 1] = info["centroid_error"][0]
+        e_f[k + 1] = info["formation_error_measured"][0]  # computed by the step itself
+        e_c[k + 1] = info["centroid_error_measured"][0]
         if progress is not None:
             progress(k + 1)
         if term[0]:
-            crashed = CRASH_REASONS[int(info["crash_reason"][0])]
+            crashed = CRASH_REASONS[int(info["crash_code"][0])]
             T = k + 2
             break
     cut = slice(0, T)

@@ -12,26 +12,89 @@ Reward (per env, ``reward_mode="team"``, the same for every agent)::
 ``r_i = −(w_f·e_i + w_c·b_i·‖e_L,i‖) − w_u·‖a_i‖² − crash_penalty·[crash]``,
 with ``e_i = sqrt(Σ_{j ∈ N_i} ‖p_i − p_j − Δ_ij‖²)`` over its own in-edges and
 ``e_L,i`` its leader-relative error (13): terms agent i can observe.
+
+On the step that ends an episode by a crash, every error term (E_f, E_c, e_i,
+b_i‖e_L,i‖) that is not finite or exceeds its cap is replaced by the cap, so the
+terminal reward and infos stay finite (a numerical blow-up gives NaN errors):
+
+    cap_f = sqrt(Σ_{edges i<j} (2R + ‖Δ_i − Δ_j‖)²),  cap_c = R + max_i ‖Δ_i − mean Δ‖,
+
+R the bound radius: the largest values the errors can take while every agent
+is within R of the reference, i.e. on any step that did not crash (both at most
+``ERROR_CAP_LIMIT``). Steps that did not crash are never touched.
 """
 
 from __future__ import annotations
 
+import inspect
+import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .. import world
 from .._types import Float32Array, FloatArray
-from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, check_actions
+from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, as_real_array, check_actions
+from ..codes import CRASH_REASONS as CRASH_REASONS  # re-exported: names of the codes
+from ..codes import CrashCode
 from ..observation import Observer, ObsLayout
 from ..scenario import SECTIONS, Scenario, load_scenario
 
 INNER_LOOPS = ("finite_time", "ideal")
 ACTION_MODES = ("acceleration", "thrust_torque")
 REWARD_MODES = ("team", "local")
-CRASH_REASONS = ("", "non_finite", "tilt", "out_of_bounds", "ground", "collision")
+# Upper limit of the error caps (m): far above any bound radius in use, and small
+# enough that rewards built from capped errors stay inside float32's range (SB3
+# casts rewards to float32) for reward weights up to 1e8.
+ERROR_CAP_LIMIT = 1e30
+
+
+def is_real_number(value: object) -> bool:
+    """A Python or numpy int or float, not a bool."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool | np.bool_
+    )
+
+
+def is_whole_number(value: object) -> bool:
+    """A Python or numpy int, not a bool."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+
+
+def check_seed(seed: object) -> int | None:
+    """A reset seed: None, or a non-negative int (numpy ints accepted), returned as int."""
+    if seed is None:
+        return None
+    message = f"seed must be a non-negative int or None, got {seed!r} ({type(seed).__name__})"
+    if not is_whole_number(seed):
+        raise TypeError(message)
+    if seed < 0:  # type: ignore[operator]
+        raise ValueError(message)
+    return int(seed)  # type: ignore[call-overload]
+
+
+def check_reset_options(options: object, allowed: Iterable[str] = ()) -> None:
+    """Reject reset options this env does not know (no option is known by default).
+
+    Used by the Gymnasium adapters. The PettingZoo views accept any options, as
+    PettingZoo's API requires (its ``parallel_api_test`` and ``api_test`` reset
+    with ``options={"options": 1}``), and use none."""
+    if options is None:
+        return
+    if not isinstance(options, Mapping):
+        raise TypeError(
+            f"options must be a dict or None, got {type(options).__name__}: {options!r}"
+        )
+    allowed = sorted(allowed)
+    unknown = sorted(str(k) for k in options if k not in allowed)
+    if unknown:
+        raise ValueError(
+            f"unknown reset option(s) {unknown}: allowed options are {allowed or 'none'}"
+        )
 
 
 @dataclass(frozen=True)
@@ -45,20 +108,25 @@ class RewardConfig:
     mode: str = "team"
 
     def __post_init__(self) -> None:
-        if self.mode not in REWARD_MODES:
+        if not isinstance(self.mode, str) or self.mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.mode!r} is not one of {REWARD_MODES}")
         for name in ("formation_weight", "centroid_weight", "effort_weight", "crash_penalty"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+            if not (is_real_number(v) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}={v!r}: expected a finite number >= 0")
+            object.__setattr__(self, name, float(v))  # numpy numbers become Python floats
 
 
 def _check_max_cycles(value: object, batch: int) -> int | np.ndarray:
     """An episode length in steps: one whole number >= 1, or one per env (B,)."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        if value < 1:
+    if is_whole_number(value):
+        if value < 1:  # type: ignore[operator]
             raise ValueError(f"max_cycles={value!r}: expected a whole number >= 1")
-        return value
+        return int(value)  # type: ignore[call-overload]
+    if value is None or isinstance(value, str | bytes | bool | float | np.generic):
+        raise ValueError(
+            f"max_cycles={value!r}: expected a whole number >= 1 or {batch} of them (one per env)"
+        )
     arr = np.asarray(value)
     if arr.shape != (batch,) or arr.dtype.kind not in "iu" or np.any(arr < 1):
         raise ValueError(
@@ -69,9 +137,9 @@ def _check_max_cycles(value: object, batch: int) -> int | np.ndarray:
 
 def world_mode(action_mode: str, inner_loop: str) -> str:
     """The world's command mode for an env's action mode and inner loop."""
-    if action_mode not in ACTION_MODES:
+    if not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
         raise ValueError(f"action_mode={action_mode!r} is not one of {ACTION_MODES}")
-    if inner_loop not in INNER_LOOPS:
+    if not isinstance(inner_loop, str) or inner_loop not in INNER_LOOPS:
         raise ValueError(f"inner_loop={inner_loop!r} is not one of {INNER_LOOPS}")
     if action_mode == "thrust_torque":
         return "thrust_torque"
@@ -93,8 +161,13 @@ class FormationCore:
         absolute_observations: bool = False,
         max_cycles: int | np.ndarray | None = None,
     ) -> None:
-        if not isinstance(batch, int) or batch < 1:
+        if not is_whole_number(batch) or batch < 1:
             raise ValueError(f"num_envs={batch!r}: expected a whole number >= 1")
+        if not isinstance(absolute_observations, bool | np.bool_):
+            raise ValueError(
+                f"absolute_observations={absolute_observations!r}: expected True or False"
+            )
+        batch = int(batch)
         self.scenario = scenario
         self.batch = batch
         self.n_agents = scenario.n_agents
@@ -116,6 +189,7 @@ class FormationCore:
             scenario.position_disturbance.gusts or scenario.attitude_disturbance.gusts
         )
         self._edges = scenario.topology.edges()
+        self.error_caps = error_caps(scenario, self._edges)
         self.rngs = world.generators(None, batch)
         self.state: world.WorldState | None = None
         self.prev_action = np.zeros((batch, self.n_agents, self.actions.dim), dtype=np.float32)
@@ -123,10 +197,11 @@ class FormationCore:
     # -- reset -------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
         """Re-seed: env k's generator gets ``seed + k`` (fresh entropy for None)."""
-        self.rngs = world.generators(seed, self.batch)
+        self.rngs = world.generators(check_seed(seed), self.batch)
 
     def reset(self, seed: int | None = None) -> Float32Array:
         """Reset every env; a given seed re-seeds the generators first."""
+        seed = check_seed(seed)
         if seed is not None:
             self.seed(seed)
         self.state = world.reset(self.scenario, self.rngs)
@@ -155,21 +230,42 @@ class FormationCore:
 
     def _require(self) -> world.WorldState:
         if self.state is None:
-            raise RuntimeError("call reset() before step() or observe()")
+            raise RuntimeError("reset() has not been called: call reset() first")
         return self.state
+
+    def disturbances(self) -> tuple[FloatArray, FloatArray]:
+        """True lumped position and attitude disturbances (B, n, 3) each, for infos.
+
+        Copies; a diverged plant's non-finite entries are reported as 0, as in
+        the observations."""
+        s = self._require()
+        return _finite_copy(s.lumped_position), _finite_copy(s.lumped_attitude)
+
+    def check_actions_array(self, actions: object, where: str = "actions") -> np.ndarray:
+        """Validate normalised actions (B, n, A) in their own indices; the array."""
+        a = as_real_array(actions, where)
+        expected = (self.batch, self.n_agents, self.actions.dim)
+        if a.shape != expected:
+            raise ValueError(f"{where} have shape {a.shape}; expected {expected}")
+        check_actions(a, where)
+        return a
 
     # -- step --------------------------------------------------------------------------------
     def step(
-        self, actions: np.ndarray
+        self, actions: np.ndarray, *, checked: bool = False
     ) -> tuple[Float32Array, FloatArray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Apply normalised actions (B, n, A); returns obs, rewards (B, n), terminated (B,),
-        truncated (B,) and info arrays."""
+        truncated (B,) and info arrays.
+
+        Infos: ``formation_error`` and ``centroid_error`` (B,) as the reward uses
+        them (capped on a crash step, always finite), ``crash_code`` (B,) int64
+        (:class:`~quadformation.codes.CrashCode`), ``saturated`` (B, n), and the
+        uncapped ``formation_error_measured`` / ``centroid_error_measured`` (NaN
+        after a non-finite crash) for analysis. ``checked=True``: the caller has
+        validated ``actions`` (adapters, to name entries in their own terms).
+        Nothing changes when the actions are rejected."""
         s = self._require()
-        a = np.asarray(actions)
-        expected = (self.batch, self.n_agents, self.actions.dim)
-        if a.shape != expected:
-            raise ValueError(f"actions have shape {a.shape}; expected {expected}")
-        check_actions(a)
+        a = np.asarray(actions) if checked else self.check_actions_array(actions)
         command = self.actions.to_physical(a)
         world.step(
             s,
@@ -182,17 +278,21 @@ class FormationCore:
         )
         self.prev_action[:] = a
         reference = self.scenario.reference(s.t)  # once per step
-        e_f, e_c, reason = world.assess(s, self.scenario, reference[0], self._edges)
+        e_f, e_c, code = world.assess(s, self.scenario, reference[0], self._edges)
         if self.scenario.termination.collision_radius is not None:
-            reason = np.where(reason == 0, self._collisions(), reason)
-        terminated = reason > 0
+            code = np.where(code == 0, self._collisions(), code)
+        terminated = code > 0
         truncated = (s.steps >= self.max_cycles) & ~terminated
-        rewards = self.reward(e_f, e_c, a, terminated)
+        cap_f, cap_c = self.error_caps
+        r_f, r_c = _capped(e_f, cap_f, terminated), _capped(e_c, cap_c, terminated)
+        rewards = self.reward(r_f, r_c, a, terminated)
         info = {
-            "formation_error": e_f,
-            "centroid_error": e_c,
-            "crash_reason": reason,
+            "formation_error": r_f,
+            "centroid_error": r_c,
+            "crash_code": code,
             "saturated": s.saturated.copy(),
+            "formation_error_measured": e_f,
+            "centroid_error_measured": e_c,
         }
         return self.observe(reference=reference), rewards, terminated, truncated, info
 
@@ -200,13 +300,15 @@ class FormationCore:
         """Per-agent in-edge formation error e_i and leader error b_i‖e_L,i‖, (B, n) each."""
         s = self._require()
         topo = self.scenario.topology
-        rel = s.x[..., 0:3] - self.scenario.offsets
-        d = rel[:, :, None, :] - rel[:, topo.neighbors, :]
-        sq = np.einsum("bikc,bikc->bik", d, d) * topo.mask
-        e_i = np.sqrt(sq.sum(axis=-1))
-        pd, _, _ = self.scenario.reference(s.t)
-        e_l = rel + self.scenario.offsets.mean(axis=0) - pd[:, None, :]
-        lead = (topo.leader > 0) * np.linalg.norm(e_l, axis=-1)
+        # A diverged plant gives inf/NaN here (capped by reward() on its crash step).
+        with np.errstate(invalid="ignore", over="ignore"):
+            rel = s.x[..., 0:3] - self.scenario.offsets
+            d = rel[:, :, None, :] - rel[:, topo.neighbors, :]
+            sq = np.einsum("bikc,bikc->bik", d, d) * topo.mask
+            e_i = np.sqrt(sq.sum(axis=-1))
+            pd, _, _ = self.scenario.reference(s.t)
+            e_l = rel + self.scenario.offsets.mean(axis=0) - pd[:, None, :]
+            lead = (topo.leader > 0) * np.linalg.norm(e_l, axis=-1)
         return e_i, lead
 
     def reward(
@@ -223,11 +325,15 @@ class FormationCore:
                 r = r - rc.effort_weight * effort.mean(axis=1)  # type: ignore[union-attr]
             return np.repeat(r[:, None], self.n_agents, axis=1)
         e_i, lead = self.local_errors()
+        if terminated.any():
+            cap_f, cap_c = self.error_caps
+            e_i[terminated] = np.fmin(e_i[terminated], cap_f)  # NaN -> the cap
+            lead[terminated] = np.fmin(lead[terminated], cap_c)
         r = -(rc.formation_weight * e_i + rc.centroid_weight * lead) - rc.effort_weight * effort
         return r - crash[:, None]
 
-    def crash_reason(self) -> np.ndarray:
-        """Index into ``CRASH_REASONS`` per env (0: no crash)."""
+    def crash_code(self) -> np.ndarray:
+        """The :class:`~quadformation.codes.CrashCode` per env (B,) int64 (0: no crash)."""
         s = self._require()
         _, _, reason = world.assess(s, self.scenario, edges=self._edges)
         if self.scenario.termination.collision_radius is not None:
@@ -244,7 +350,7 @@ class FormationCore:
         gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
         idx = np.arange(self.n_agents)
         gap[:, idx, idx] = np.inf
-        return np.where(gap.min(axis=(1, 2)) < radius, 5, 0)
+        return np.where(gap.min(axis=(1, 2)) < radius, int(CrashCode.COLLISION), 0)
 
     def global_state(self) -> Float32Array:
         """(B, 12n + 6) float32: every agent's [p, v, Φ, Φ̇], then χ_d and χ̇_d."""
@@ -256,14 +362,73 @@ class FormationCore:
         return out
 
 
-def resolve_scenario(scenario: str | Path | Scenario, overrides: dict[str, Any]) -> Scenario:
-    """Load ``scenario`` with keyword overrides of its sections; unknown keywords raise."""
-    unknown = set(overrides) - SECTIONS
+def error_caps(scenario: Scenario, edges: np.ndarray | None = None) -> tuple[float, float]:
+    """``(cap_f, cap_c)`` of the module docstring: the largest formation and centroid
+    (or leader-relative) errors possible while every agent is within the bound
+    radius R of the reference, at most ``ERROR_CAP_LIMIT``."""
+    radius = float(scenario.termination.bound_radius)
+    offsets = np.asarray(scenario.offsets, dtype=np.float64)
+    if edges is None:
+        edges = scenario.topology.edges()
+    pairs = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    gaps = np.linalg.norm(offsets[pairs[:, 0]] - offsets[pairs[:, 1]], axis=-1)
+    with np.errstate(over="ignore"):
+        cap_f = float(np.sqrt(np.sum((2.0 * radius + gaps) ** 2)))
+        spread = np.linalg.norm(offsets - offsets.mean(axis=0), axis=-1)
+        cap_c = radius + float(spread.max(initial=0.0))
+    return min(cap_f, ERROR_CAP_LIMIT), min(cap_c, ERROR_CAP_LIMIT)
+
+
+def _capped(e: FloatArray, cap: float, terminated: np.ndarray) -> FloatArray:
+    """``e`` with the crashed envs' entries capped (NaN -> cap); ``e`` itself if none crashed."""
+    if not terminated.any():
+        return e
+    out = e.copy()
+    out[terminated] = np.fmin(e[terminated], cap)
+    return out
+
+
+def _finite_copy(a: FloatArray) -> FloatArray:
+    """A copy of a float64 array with its non-finite entries set to 0."""
+    out = np.array(a, dtype=np.float64, order="C")
+    _zero_non_finite(out.reshape(-1))
+    return out
+
+
+@njit(cache=True)
+def _zero_non_finite(flat: FloatArray) -> None:  # pragma: no cover - compiled
+    """In place; one compiled pass (numpy's isfinite/any/where cost ~1.5 µs an array,
+    for every ParallelEnv step's infos)."""
+    for i in range(flat.shape[0]):
+        if not math.isfinite(flat[i]):
+            flat[i] = 0.0
+
+
+def reject_unknown_kwargs(
+    owner: str, kwargs: Mapping[str, Any], env_args: Iterable[str] | None = None
+) -> None:
+    """Raise Python's own ``TypeError: owner() got an unexpected keyword argument 'x'``
+    for a keyword that is neither one of ``env_args`` (default: those of
+    :func:`build_core`) nor a scenario section.
+
+    Clients rely on that wording (TorchRL's ``GymEnv`` retries without
+    ``frameskip`` when it sees it); the rest of the message lists what is accepted."""
+    names = CORE_ARGUMENTS if env_args is None else frozenset(env_args)
+    unknown = [k for k in kwargs if k not in names and k not in SECTIONS]
     if unknown:
+        others = f" (and {unknown[1:]!r})" if len(unknown) > 1 else ""
         raise TypeError(
-            f"unknown keyword argument(s) {sorted(unknown)}: not an env argument and not a "
-            f"scenario section (sections: {sorted(SECTIONS)})"
+            f"{owner}() got an unexpected keyword argument {unknown[0]!r}{others}; "
+            f"accepted: the env arguments {sorted(names)} and the scenario sections "
+            f"{sorted(SECTIONS)}"
         )
+
+
+def resolve_scenario(
+    scenario: str | Path | Scenario, overrides: dict[str, Any], owner: str = "build_core"
+) -> Scenario:
+    """Load ``scenario`` with keyword overrides of its sections; unknown keywords raise."""
+    reject_unknown_kwargs(owner, overrides)
     return load_scenario(scenario, **overrides)
 
 
@@ -300,3 +465,10 @@ def build_core(
         absolute_observations=absolute_observations,
         max_cycles=max_cycles,
     )
+
+
+CORE_ARGUMENTS = frozenset(
+    name
+    for name, p in inspect.signature(build_core).parameters.items()
+    if p.kind is inspect.Parameter.KEYWORD_ONLY
+)

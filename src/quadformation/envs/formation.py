@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -9,10 +10,19 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..actions import DEFAULT_ACCELERATION_SCALE
+from ..actions import DEFAULT_ACCELERATION_SCALE, as_real_array, check_actions
 from ..scenario import Scenario
 from ..world import team_errors
-from .core import CRASH_REASONS, build_core
+from .core import (
+    CORE_ARGUMENTS,
+    build_core,
+    check_seed,
+    is_whole_number,
+    reject_unknown_kwargs,
+)
+
+# The keywords of FormationEnv and the Gymnasium view: build_core's and theirs.
+ENV_ARGUMENTS = CORE_ARGUMENTS | {"scenario", "render_mode"}
 
 # Finite observation bounds (PettingZoo and Gymnasium checkers reject infinite ones);
 # far beyond anything a non-crashed episode produces (the bound radius is 100 m).
@@ -87,8 +97,15 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     ## Episode end
     Termination on a crash (non-finite state, tilt beyond the limit, leaving the
     bound radius around the reference, ground or collision if enabled), with
-    ``infos[agent]["crash_reason"]``. Truncation after ``max_cycles`` steps
-    (default: the scenario's duration / control period).
+    ``infos[agent]["crash_code"]`` (``quadformation.CrashCode``; 0 on every other
+    step). Truncation after ``max_cycles`` steps (default: the scenario's
+    duration / control period).
+
+    ## Infos
+    The same keys on every step from ``reset``, numeric values only:
+    ``formation_error``, ``centroid_error`` (float64, m; capped on a crash step,
+    see ``envs.core``), ``position_disturbance``, ``attitude_disturbance``
+    ((3,) float64), ``saturated`` (bool), ``crash_code`` (int64).
 
     ## Arguments
     scenario: preset or file name, path, or ``Scenario`` (default ``"paper"``).
@@ -130,6 +147,7 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         render_mode: str | None = None,
         **scenario_overrides: Any,
     ) -> None:
+        reject_unknown_kwargs("FormationEnv.__init__", scenario_overrides, ENV_ARGUMENTS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
@@ -182,14 +200,19 @@ class FormationEnv(RenderingMixin, ParallelEnv):
 
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        if not is_whole_number(value) or value < 1:
             raise ValueError(f"max_cycles={value!r}: expected a whole number >= 1")
-        self.core.max_cycles = value
+        self.core.max_cycles = int(value)
 
     # -- API ---------------------------------------------------------------------------------
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        seed = check_seed(seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+        # Any options are accepted and none is used: PettingZoo's API tests reset
+        # with options={"options": 1} and expect no error or warning.
         obs = self.core.reset(seed=seed)
         self.agents = list(self.possible_agents)
         self._render_update()
@@ -197,23 +220,14 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         return self._pack(obs), infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if self.core.state is None:
+            raise RuntimeError("step() called before reset(): reset() has not been called yet")
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset()")
-        missing = [a for a in self.agents if a not in actions]
-        extra = [a for a in actions if a not in self._index]
-        if missing or extra:
-            raise ValueError(
-                f"actions must have exactly the live agents {self.agents}; "
-                f"missing {missing}, unknown {extra}"
+            raise RuntimeError(
+                "step() called on a finished episode (terminated or truncated); call reset()"
             )
-        dim = self.core.actions.dim
-        batch = np.empty((1, len(self.possible_agents), dim), dtype=np.float64)
-        for a in self.possible_agents:
-            v = np.asarray(actions[a], dtype=np.float64)
-            if v.shape != (dim,):
-                raise ValueError(f"actions[{a!r}] has shape {v.shape}; expected ({dim},)")
-            batch[0, self._index[a]] = v
-        obs, rew, term, trunc, info = self.core.step(batch)
+        batch = self._action_batch(actions)
+        obs, rew, term, trunc, info = self.core.step(batch, checked=True)
         done_t, done_tr = bool(term[0]), bool(trunc[0])
         observations = self._pack(obs)
         rewards = {a: float(rew[0, self._index[a]]) for a in self.agents}
@@ -225,32 +239,62 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         self._render_update()
         return observations, rewards, terminations, truncations, infos
 
+    def _action_batch(self, actions: object) -> np.ndarray:
+        """The (1, n, A) float64 batch of a dict of actions, each validated by agent."""
+        if not isinstance(actions, Mapping):
+            raise TypeError(
+                f"actions must be a dict keyed by agent ({self.agents}) with one array of "
+                f"{self.core.actions.dim} numbers each, got {type(actions).__name__}"
+            )
+        missing = [a for a in self.agents if a not in actions]
+        extra = [a for a in actions if a not in self._index]
+        if missing or extra:
+            raise ValueError(
+                f"actions must have exactly the live agents {self.agents}; "
+                f"missing {missing}, unknown {extra}"
+            )
+        dim = self.core.actions.dim
+        batch = np.empty((1, len(self.possible_agents), dim), dtype=np.float64)
+        for a in self.possible_agents:
+            v = actions[a]
+            if type(v) is not np.ndarray or v.dtype.kind not in "fiu":
+                v = as_real_array(v, f"actions[{a!r}]")
+            if v.shape != (dim,):
+                raise ValueError(f"actions[{a!r}] has shape {v.shape}; expected ({dim},)")
+            batch[0, self._index[a]] = v
+        # One pass over the batch for the values (a pass per agent would double the
+        # cost of a step at n = 1000); the entry is named by agent and component.
+        agents = self.possible_agents
+        check_actions(batch, "actions", lambda idx: f"actions[{agents[idx[1]]!r}][{idx[2]}]")
+        return batch
+
     def _pack(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return {a: obs[0, self._index[a]] for a in self.agents}
 
     def _infos(self, info: dict[str, np.ndarray] | None) -> dict[str, dict[str, Any]]:
+        """Per-agent infos: the same keys and numpy dtypes on every step from reset."""
         s = self.core.state
         assert s is not None
         if info is None:
             e_f_b, e_c_b = team_errors(s, self.scenario)
-            e_f, e_c = float(e_f_b[0]), float(e_c_b[0])
-            reason, saturated = 0, np.zeros(len(self.possible_agents), dtype=bool)
+            e_f, e_c = np.float64(e_f_b[0]), np.float64(e_c_b[0])
+            code, saturated = np.int64(0), np.zeros(len(self.possible_agents), dtype=bool)
         else:
-            e_f, e_c = float(info["formation_error"][0]), float(info["centroid_error"][0])
-            reason, saturated = int(info["crash_reason"][0]), info["saturated"][0]
+            e_f = np.float64(info["formation_error"][0])
+            e_c = np.float64(info["centroid_error"][0])
+            code, saturated = np.int64(info["crash_code"][0]), info["saturated"][0]
+        pos, att = self.core.disturbances()
         out = {}
         for a in self.agents:
             i = self._index[a]
-            d = {
-                "formation_error": e_f,
+            out[a] = {
+                "formation_error": e_f,  # numpy scalars are immutable: one for all agents
                 "centroid_error": e_c,
-                "position_disturbance": s.lumped_position[0, i].copy(),
-                "attitude_disturbance": s.lumped_attitude[0, i].copy(),
-                "saturated": bool(saturated[i]),
+                "position_disturbance": pos[0, i],
+                "attitude_disturbance": att[0, i],
+                "saturated": saturated[i],  # np.bool_
+                "crash_code": code,
             }
-            if reason:
-                d["crash_reason"] = CRASH_REASONS[reason]
-            out[a] = d
         return out
 
     def state(self) -> np.ndarray:

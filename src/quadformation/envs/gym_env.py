@@ -14,9 +14,11 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from ..actions import as_real_array, check_actions
 from ..scenario import Scenario
-from .core import CRASH_REASONS, build_core
-from .formation import OBS_BOUND, RenderingMixin
+from ..world import team_errors
+from .core import build_core, check_reset_options, check_seed, reject_unknown_kwargs
+from .formation import ENV_ARGUMENTS, OBS_BOUND, RenderingMixin
 
 
 class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
@@ -27,7 +29,13 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
 
     The registered id ``quadformation/Formation-v0`` sets no Gymnasium time limit
     of its own: episodes truncate at the scenario's duration (``max_cycles``),
-    reported as ``truncated=True``.
+    reported as ``truncated=True``. Stepping after ``terminated`` or
+    ``truncated`` raises until ``reset()``.
+
+    Infos, the same keys and dtypes from ``reset`` on: ``formation_error`` and
+    ``centroid_error`` (float64 scalars, m), ``crash_code`` (int64 scalar,
+    ``quadformation.CrashCode``, 0 unless this step crashed) and ``saturated``
+    ((n,) bool).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
@@ -39,6 +47,7 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
         render_mode: str | None = None,
         **env_kwargs: Any,
     ) -> None:
+        reject_unknown_kwargs("CentralizedFormationEnv.__init__", env_kwargs, ENV_ARGUMENTS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}"
@@ -51,10 +60,13 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (n * a,), np.float32)
         self.render_mode = render_mode
         self._renderer: Any = None
+        self._done = False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        seed = check_seed(seed)
+        check_reset_options(options)
         super().reset(seed=seed)
         if seed is not None:
             self.core.seed(seed)
@@ -62,22 +74,51 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
             # Unseeded first reset: derive the core's generator from Gymnasium's.
             self.core.seed(int(self.np_random.integers(2**63)))
         obs = self.core.reset()
+        self._done = False
         self._render_update()
-        return obs.reshape(-1), {}
+        s = self.core.state
+        assert s is not None
+        e_f, e_c = team_errors(s, self.scenario)
+        n = self.scenario.n_agents
+        info = self._info(e_f[0], e_c[0], 0, np.zeros(n, dtype=bool))
+        return obs.reshape(-1), info
+
+    @staticmethod
+    def _info(e_f: Any, e_c: Any, code: Any, saturated: np.ndarray) -> dict[str, Any]:
+        return {
+            "formation_error": np.float64(e_f),
+            "centroid_error": np.float64(e_c),
+            "crash_code": np.int64(code),
+            "saturated": np.array(saturated, dtype=bool),
+        }
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = np.asarray(action)
+        if self.core.state is None:
+            raise RuntimeError("step() called before reset(): reset() has not been called yet")
+        if self._done:
+            raise RuntimeError(
+                "step() called after the episode ended (terminated or truncated); "
+                "call reset() to start a new one"
+            )
         n, dim = self.scenario.n_agents, self.core.actions.dim
+        a = as_real_array(action, "action")
         if a.shape != (n * dim,):
             raise ValueError(f"action has shape {a.shape}; expected ({n * dim},)")
-        obs, rew, term, trunc, info = self.core.step(a.reshape(1, n, dim))
-        out = {
-            "formation_error": float(info["formation_error"][0]),
-            "centroid_error": float(info["centroid_error"][0]),
-            "saturated": info["saturated"][0].copy(),
-        }
-        if term[0]:
-            out["crash_reason"] = CRASH_REASONS[int(info["crash_reason"][0])]
+        agents = self.scenario.agents
+
+        def name(idx: tuple[int, ...]) -> str:
+            i, k = divmod(idx[0], dim)
+            return f"action[{idx[0]}] ({agents[i]}'s component {k})"
+
+        check_actions(a, "action", name)
+        obs, rew, term, trunc, info = self.core.step(a.reshape(1, n, dim), checked=True)
+        out = self._info(
+            info["formation_error"][0],
+            info["centroid_error"][0],
+            info["crash_code"][0],
+            info["saturated"][0],
+        )
+        self._done = bool(term[0]) or bool(trunc[0])
         self._render_update()
         return obs.reshape(-1), float(rew[0].mean()), bool(term[0]), bool(trunc[0]), out
 

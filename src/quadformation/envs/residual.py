@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from ..actions import as_real_array
 from ..policies import combine_residual, make_policy
 
 
@@ -70,11 +71,17 @@ class ResidualVecEnv(VecEnvWrapper):
         return self.expert.act(self._obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        residual = np.asarray(actions, dtype=np.float32)
-        if not np.all(np.isfinite(residual)):
-            raise ValueError("residual actions must be finite")
         if self._obs is None:
-            raise RuntimeError("call reset() first")
+            raise RuntimeError("step() called before reset(): reset() has not been called yet")
+        with np.errstate(over="ignore"):  # float64 beyond float32's range: inf, named below
+            residual = as_real_array(actions, "residual actions").astype(np.float32)
+        bad = ~np.isfinite(residual)
+        if bad.any():
+            idx = tuple(int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(
+                f"residual actions{list(idx)} = {np.asarray(actions)[idx].item()!r}: "
+                "residual actions must be finite (and within float32's range)"
+            )
         if residual.shape != self._obs.shape[:1] + self.action_space.shape:
             raise ValueError(
                 f"residual actions have shape {residual.shape}; expected "

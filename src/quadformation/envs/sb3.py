@@ -5,9 +5,13 @@ agents the VecEnv has ``num_envs = B·n`` rows, row ``b·n + i`` being agent i o
 env b. Rewards are per agent; when env b ends, all of its n rows are done
 together, carry ``terminal_observation`` and ``TimeLimit.truncated`` in their
 infos (SB3's ``DummyVecEnv`` contract), and the env is reset inside
-``step_wait``. Seeds follow SB3: ``seed(s)`` then ``reset()`` gives env b the
-stream ``s + b``, the same as a single ``formation_v0`` env reset with
-``seed = s + b``.
+``step_wait``. Every row's info carries ``TimeLimit.truncated`` and
+``crash_code`` (``quadformation.CrashCode``, 0 unless its env crashed in this
+step) on every step, ``reset_infos`` ``crash_code``; the rows of an env that
+ended also carry its terminal step's ``formation_error`` and
+``centroid_error`` (m, capped on a crash step). Seeds follow SB3: ``seed(s)`` then
+``reset()`` gives env b the stream ``s + b``, the same as a single
+``formation_v0`` env reset with ``seed = s + b``.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from .core import CRASH_REASONS, FormationCore
+from ..actions import as_real_array, check_actions
+from .core import FormationCore, check_seed
 from .formation import OBS_BOUND
 
 
@@ -40,24 +45,35 @@ class FormationSB3VecEnv(VecEnv):
     # -- seeding -----------------------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seed the next ``reset()``: env b draws from ``seed + b`` (rows share their env's)."""
+        seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.default_rng().integers(2**31))
-        self._reset_seed = int(seed)
+        self._reset_seed = seed
         return [self._reset_seed + r // self.n_agents for r in range(self.num_envs)]
 
     def reset(self) -> np.ndarray:
         obs = self.core.reset(seed=self._reset_seed)
         self._reset_seed = None
         self._reset_options()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
+        self.reset_infos = list(map(dict, itertools.repeat({"crash_code": 0}, self.num_envs)))
         return obs.reshape(self.num_envs, -1)
 
     # -- stepping ----------------------------------------------------------------------------
     def step_async(self, actions: np.ndarray) -> None:
-        a = np.asarray(actions)
-        expected = (self.num_envs, self.core.actions.dim)
+        if self.core.state is None:
+            raise RuntimeError("step() called before reset(): reset() has not been called yet")
+        a = as_real_array(actions, "actions")
+        dim = self.core.actions.dim
+        expected = (self.num_envs, dim)
         if a.shape != expected:
             raise ValueError(f"actions have shape {a.shape}; expected {expected}")
+        n, agents = self.n_agents, self.core.scenario.agents
+
+        def name(idx: tuple[int, ...]) -> str:
+            b, i = divmod(idx[0], n)
+            return f"actions[{idx[0]}, {idx[1]}] (env {b}, {agents[i]}'s component {idx[1]})"
+
+        check_actions(a, "actions", name)
         self._actions = a
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
@@ -65,29 +81,30 @@ class FormationSB3VecEnv(VecEnv):
             raise RuntimeError("step_wait() called before step_async()")
         core = self.core
         B, n = core.batch, self.n_agents
-        obs, rew, term, trunc, info = core.step(self._actions.reshape(B, n, -1))
+        obs, rew, term, trunc, info = core.step(self._actions.reshape(B, n, -1), checked=True)
         self._actions = None
         flat = obs.reshape(self.num_envs, -1)
         done_env = term | trunc
         dones = np.repeat(done_env, n)
-        # Every row's info carries TimeLimit.truncated (SB3 reads it on done rows):
-        # B·n copies of one template, made by dict() through map (no Python loop),
-        # cheaper than a setdefault pass or a list comprehension.
-        template = {"TimeLimit.truncated": False}
+        # Every row's info carries TimeLimit.truncated (SB3 reads it on done rows)
+        # and crash_code (0 unless its env crashed now) on every step: B·n copies
+        # of one template, made by dict() through map (no Python loop), cheaper
+        # than a setdefault pass or a list comprehension (with per-row errors
+        # as well, the comprehension cost ~3.5 ms at B·n = 12,288, 70 % of the step).
+        template = {"TimeLimit.truncated": False, "crash_code": 0}
         infos: list[dict[str, Any]] = list(map(dict, itertools.repeat(template, self.num_envs)))
         if done_env.any():
             rows_env = np.flatnonzero(done_env)
             for b in rows_env:
-                reason = CRASH_REASONS[int(info["crash_reason"][b])]
-                for i in range(n):
-                    r = b * n + i
+                truncated, code = bool(trunc[b]), int(info["crash_code"][b])
+                e_f, e_c = float(info["formation_error"][b]), float(info["centroid_error"][b])
+                for r in range(b * n, (b + 1) * n):
                     d = infos[r]
+                    d["TimeLimit.truncated"] = truncated
+                    d["crash_code"] = code
                     d["terminal_observation"] = flat[r].copy()
-                    d["TimeLimit.truncated"] = bool(trunc[b])
-                    d["formation_error"] = float(info["formation_error"][b])
-                    d["centroid_error"] = float(info["centroid_error"][b])
-                    if reason:
-                        d["crash_reason"] = reason
+                    d["formation_error"] = e_f
+                    d["centroid_error"] = e_c
             core.reset_rows(rows_env)
             fresh = core.observe(rows_env).reshape(len(rows_env) * n, -1)
             rows = (rows_env[:, None] * n + np.arange(n)).reshape(-1)
