@@ -115,10 +115,13 @@ def test_control_period_must_be_a_multiple_of_physics_step() -> None:
 @pytest.mark.parametrize(
     ("initial", "pattern"),
     [
-        ({"positions": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]}, r"initial\.positions: expected shape"),
+        (
+            {"positions": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]},
+            r"initial\.positions=.*: expected shape \(3, 3\).*got shape \(2, 3\)",
+        ),
         (
             {"positions": [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]},
-            r"initial\.positions: expected shape",
+            r"initial\.positions=.*: expected shape \(3, 3\).*got shape \(3, 2\)",
         ),
         ({"positions": "origin"}, r"initial\.positions"),
         ({"region": [[0.0, 0.0, 0.0]]}, r"initial\.region"),
@@ -159,7 +162,7 @@ def test_missing_leader_link_is_rejected() -> None:
 
 
 def test_formation_offsets_shape() -> None:
-    with pytest.raises(ValueError, match=r"offsets has shape \(1, 3\)"):
+    with pytest.raises(ValueError, match=r"formation\.offsets=.*got shape \(1, 3\)"):
         Scenario.from_dict(_spec(formation={"offsets": [[0.0, 0.0, 0.0]]}))
     with pytest.raises(ValueError, match=r"unknown keyword arguments \['size'\]"):
         Scenario.from_dict(_spec(formation={"kind": "polygon", "size": 2.0}))

@@ -177,9 +177,31 @@ def test_random_connected_large(directed: bool) -> None:
 
 
 def test_bad_types() -> None:
-    with pytest.raises(TypeError, match="n must be an int"):
+    with pytest.raises(TypeError, match=r"chain: n = 2\.0 is a float; expected a whole number"):
         T.chain(2.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="n = 0"):
         T.chain(0)
     with pytest.raises(ValueError, match=r"edge_probability = 1\.5"):
         T.random_connected(5, edge_probability=1.5, seed=0)
+
+
+def test_weights_are_bounded_and_arguments_typed() -> None:
+    with pytest.raises(ValueError, match=r"chain: weight = 10000\.0; allowed 0 < weight <= 1000"):
+        T.chain(3, weight=1e4)
+    a = T.paper().adjacency() * 2e3
+    with pytest.raises(ValueError, match=r"A\[0, 1\] = 2000\.0; edge weights must be finite, > 0"):
+        T.from_adjacency(a, [1, 0, 0])
+    with pytest.raises(ValueError, match=r"b\[0\] = 5000\.0; .* <= 1000"):
+        T.from_adjacency(T.paper().adjacency(), [5e3, 0, 0])
+    with pytest.raises(ValueError, match=r"random_connected: seed = -1; allowed seed >= 0"):
+        T.random_connected(4, edge_probability=0.5, seed=-1)
+    with pytest.raises(TypeError, match=r"random_connected: seed = '1' is a str"):
+        T.random_connected(4, edge_probability=0.5, seed="1")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"from_edges: edges = \[\[0, 1\], \[2\]\] is not a rect"):
+        T.from_edges(3, [[0, 1], [2]])
+    with pytest.raises(TypeError, match=r"star: hub = True is a bool"):
+        T.star(3, hub=True)
+    # NumPy scalars are numbers; np.bool_ is a bool.
+    g = T.random_connected(np.int64(5), edge_probability=np.float32(0.5), seed=np.uint8(3))
+    assert g.n_agents == 5
+    assert T.ring(np.int32(4), directed=np.bool_(True), weight=np.float32(0.5)).directed is True

@@ -13,7 +13,8 @@ therefore known and logged, so observers can be judged against it.
 
 Attitude disturbances carry an explicit unit (``ATTITUDE_UNITS``): an angular
 acceleration (rad/s², the reading under which the paper's figures are
-consistent) or a torque (N·m, divided by the true inertia). See NOTES.md.
+consistent) or a torque (N·m, divided by the true inertia). docs/reproduction.md,
+section 7, runs the torque reading: both presets tumble.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _validate as V
 from . import _vmath as vm
 from ._compile import calls_helpers, inlined
 from ._types import FloatArray
@@ -32,13 +34,22 @@ from ._types import FloatArray
 ATTITUDE_UNITS = ("angular_acceleration", "torque")
 
 
-def _vec3(value: Any, name: str) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape == ():
-        arr = np.full(3, float(arr))
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}={value!r}: expected a finite number or a list of 3 numbers")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+# Limits of component parameters (see ``_validate``): values, amplitudes and gust
+# sigmas in m/s² (position) or rad/s² / N·m (attitude), frequencies in rad/s,
+# phases in rad, times in s.
+_LIMITS = {
+    "value": (-V.MAX_DISTURBANCE, V.MAX_DISTURBANCE, "m/s², rad/s² or N m"),
+    "amplitude": (-V.MAX_DISTURBANCE, V.MAX_DISTURBANCE, "m/s², rad/s² or N m"),
+    "sigma": (0.0, V.MAX_DISTURBANCE, "m/s², rad/s² or N m"),
+    "frequency": (-V.MAX_RATE, V.MAX_RATE, "rad/s"),
+    "phase": (-V.MAX_ANGLE, V.MAX_ANGLE, "rad"),
+}
+
+
+def _vec3(value: Any, where: str, key: str) -> tuple[float, float, float]:
+    """Component parameter ``key``: a number (all three axes) or a list of 3, within its limits."""
+    low, high, unit = _LIMITS[key]
+    return V.check_vec3(value, f"{where}.{key}", low=low, high=high, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -113,13 +124,11 @@ def make_component(spec: Mapping[str, Any], *, channel: str, where: str) -> tupl
     """
     if not isinstance(spec, Mapping) or "type" not in spec:
         raise ValueError(f"{where}: each disturbance needs a 'type' (one of {DISTURBANCE_TYPES})")
-    kind = spec["type"]
-    if kind not in _ALLOWED:
-        raise ValueError(f"{where}.type={kind!r} is not one of {DISTURBANCE_TYPES}")
+    kind = V.check_choice(spec["type"], f"{where}.type", DISTURBANCE_TYPES)
     extra = set(spec) - _ALLOWED[kind] - {"type"}
     if extra:
         raise ValueError(
-            f"{where}: unknown key(s) {sorted(extra)} for type {kind!r}; "
+            f"{where}: unknown key(s) {sorted(extra, key=repr)} for type {kind!r}; "
             f"allowed: {sorted(_ALLOWED[kind])}"
         )
     if kind == "none":
@@ -128,25 +137,32 @@ def make_component(spec: Mapping[str, Any], *, channel: str, where: str) -> tupl
         return (PAPER_POSITION if channel == "position" else PAPER_ATTITUDE,)
     try:
         if kind in ("constant", "wind"):
-            return (Constant(_vec3(spec["value"], f"{where}.value")),)
+            return (Constant(_vec3(spec["value"], where, "value")),)
         if kind == "sinusoid":
             return (
                 Sinusoid(
-                    _vec3(spec["amplitude"], f"{where}.amplitude"),
-                    _vec3(spec["frequency"], f"{where}.frequency"),
-                    _vec3(spec.get("phase", 0.0), f"{where}.phase"),
-                    bool(spec.get("random_phase", False)),
+                    _vec3(spec["amplitude"], where, "amplitude"),
+                    _vec3(spec["frequency"], where, "frequency"),
+                    _vec3(spec.get("phase", 0.0), where, "phase"),
+                    V.check_bool(spec.get("random_phase", False), f"{where}.random_phase"),
                 ),
             )
         if kind == "step":
-            t = float(spec["time"])
-            if not math.isfinite(t) or t < 0:
-                raise ValueError(f"{where}.time={spec['time']!r}: expected a finite time >= 0 s")
-            return (Step(t, _vec3(spec["value"], f"{where}.value")),)
-        sigma = _vec3(spec["sigma"], f"{where}.sigma")
-        tau = float(spec["tau"])
-        if min(sigma) < 0 or not (tau > 0 and math.isfinite(tau)):
-            raise ValueError(f"{where}: gust needs sigma >= 0 and a finite tau > 0 s")
+            t = V.check_real(spec["time"], f"{where}.time", low=0.0, high=V.MAX_DURATION, unit="s")
+            return (Step(t, _vec3(spec["value"], where, "value")),)
+        sigma = _vec3(spec["sigma"], where, "sigma")
+        tau = spec["tau"]
+        try:
+            tau = V.check_real(
+                tau, f"{where}.tau", low=0.0, low_open=True, high=V.MAX_DURATION, unit="s"
+            )
+        except V.ConfigTypeError:
+            raise
+        except ValueError:
+            raise ValueError(
+                f"{where}.tau={V.show(tau)}: a gust needs a finite tau > 0 s "
+                f"(at most {V.MAX_DURATION:g} s)"
+            ) from None
         return (Gust(sigma, tau),)
     except KeyError as exc:
         raise ValueError(f"{where}: type {kind!r} needs key {exc.args[0]!r}") from None
@@ -402,8 +418,10 @@ def _channel_batch(
 
 def channel_from_specs(specs: Sequence[Mapping[str, Any]], *, channel: str, where: str) -> Channel:
     """Compose a channel from a list of component specs (the scenario file form)."""
-    if isinstance(specs, Mapping) or isinstance(specs, str):
-        raise ValueError(f"{where}: expected a list of disturbance tables, got {specs!r}")
+    if not isinstance(specs, list | tuple):
+        raise V.ConfigTypeError(
+            f"{where}: expected a list of disturbance tables, got {V.show(specs)}"
+        )
     comps: list[Component] = []
     for k, spec in enumerate(specs):
         comps.extend(make_component(spec, channel=channel, where=f"{where}[{k}]"))

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import inspect
 import math
-import numbers
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+
+from . import _validate as V
+from ._validate import MAX_LENGTH
 
 __all__ = [
     "FORMATIONS",
@@ -33,20 +35,26 @@ __all__ = [
 
 
 def _check_n(n: object, who: str, minimum: int = 1) -> int:
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
-        raise TypeError(f"{who}: n must be an int, got {type(n).__name__}")
-    if n < minimum:
-        raise ValueError(f"{who}: n = {n}; allowed n >= {minimum}")
-    return int(n)
+    return V.check_int(n, who, "n", low=minimum)
 
 
 def _check_real(value: object, who: str, field: str, *, positive: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{who}: {field} must be a real number, got {type(value).__name__}")
-    if not math.isfinite(value) or (positive and value <= 0):
-        allowed = "finite and > 0" if positive else "finite"
-        raise ValueError(f"{who}: {field} = {value}; allowed {allowed}")
-    return float(value)
+    """A finite real; ``positive``: a length in (0, MAX_LENGTH] m."""
+    if positive:
+        return V.check_real(value, who, field, low=0.0, low_open=True, high=MAX_LENGTH, unit="m")
+    return V.check_real(value, who, field)
+
+
+def _check_extent(offsets: np.ndarray, who: str) -> np.ndarray:
+    """``offsets`` if every entry is within ±MAX_LENGTH m."""
+    far = np.abs(offsets) > MAX_LENGTH
+    if far.any():
+        i, k = (int(v[0]) for v in np.nonzero(far))
+        raise ValueError(
+            f"{who}: offsets[{i}][{k}] = {offsets[i, k]:g} m; allowed |offset| <= "
+            f"{MAX_LENGTH:g} m per axis (fewer agents, or a smaller spacing or radius)"
+        )
+    return offsets
 
 
 def _centroid_zero(offsets: np.ndarray) -> np.ndarray:
@@ -87,7 +95,7 @@ def from_array(offsets: np.ndarray | Sequence[Sequence[float]], n_agents: int) -
     if not np.isfinite(arr).all():
         i = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
         raise ValueError(f"from_array: offsets[{i}] = {arr[i].tolist()} is not finite")
-    return arr
+    return _check_extent(arr, "from_array")
 
 
 def paper_triangle() -> np.ndarray:
@@ -138,15 +146,13 @@ def line(
     """
     n = _check_n(n, "line")
     spacing = _check_real(spacing, "line", "spacing", positive=True)
-    a = np.asarray(axis)
-    if a.dtype.kind not in "iuf" or a.shape != (3,):
-        raise ValueError(
-            f"line: axis must be a real 3-vector, got shape {a.shape}, dtype {a.dtype}"
-        )
-    a = a.astype(np.float64)
-    norm = float(np.linalg.norm(a))
-    if not np.isfinite(a).all() or norm == 0.0:
+    a = np.array(V.check_vec3(axis, "line", "axis", scalar=False))
+    if not a.any():
         raise ValueError(f"line: axis = {a.tolist()}; allowed a finite non-zero 3-vector")
+    norm = float(np.linalg.norm(a))
+    if not 0.0 < norm < math.inf:  # a huge or tiny axis: normalise its scale first
+        a = a / np.abs(a).max()
+        norm = float(np.linalg.norm(a))
     s = (np.arange(n) - (n - 1) / 2.0) * spacing
     return s[:, None] * (a / norm)[None, :]
 
@@ -171,11 +177,7 @@ def grid(n: int, *, spacing: float = 1.0, columns: int | None = None) -> np.ndar
     if columns is None:
         cols = math.isqrt(n - 1) + 1  # ceil(sqrt(n)) without float rounding
     else:
-        if isinstance(columns, (bool, np.bool_)) or not isinstance(columns, numbers.Integral):
-            raise TypeError(f"grid: columns must be an int or None, got {type(columns).__name__}")
-        if columns < 1:
-            raise ValueError(f"grid: columns = {columns}; allowed columns >= 1")
-        cols = int(columns)
+        cols = V.check_int(columns, "grid", "columns", low=1)
     k = np.arange(n)
     pts = np.stack([(k % cols) * spacing, -(k // cols) * spacing, np.zeros(n)], axis=1)
     return _centroid_zero(pts.astype(np.float64))
@@ -270,7 +272,7 @@ def make(name: str, n: int, **kwargs: Any) -> np.ndarray:
         ValueError: unknown ``name`` or invalid parameters.
         TypeError: keyword arguments the builder does not accept.
     """
-    if name not in _BUILDERS:
+    if not isinstance(name, str) or name not in _BUILDERS:
         raise ValueError(f"make: unknown formation {name!r}; allowed {list(FORMATIONS)}")
     builder = _BUILDERS[name]
     allowed = [
@@ -283,4 +285,4 @@ def make(name: str, n: int, **kwargs: Any) -> np.ndarray:
         raise TypeError(
             f"make: formation {name!r} got unknown keyword arguments {unknown}; allowed {allowed}"
         )
-    return builder(n, **kwargs)
+    return _check_extent(builder(n, **kwargs), f"make: formation {name!r} for n = {n}")

@@ -19,12 +19,14 @@ from __future__ import annotations
 import collections.abc
 import dataclasses
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
+
+from . import _validate as V
+from ._validate import MAX_LENGTH, MAX_RATE, MAX_SPEED
 
 __all__ = [
     "REFERENCES",
@@ -52,29 +54,39 @@ def _times(t: np.ndarray | float, who: str) -> np.ndarray:
     return arr
 
 
-def _vec3(obj: object, field: str) -> None:
-    """Validate ``obj.field`` as a finite real 3-vector and store it as a float tuple."""
-    who = type(obj).__name__
-    value = np.asarray(getattr(obj, field))
-    if value.dtype.kind not in "iuf" or value.shape != (3,):
-        raise ValueError(
-            f"{who}: {field} = {getattr(obj, field)!r}; allowed a real 3-vector of length 3"
-        )
-    if not np.isfinite(value).all():
-        raise ValueError(f"{who}: {field} = {value.tolist()}; allowed finite values")
-    object.__setattr__(obj, field, tuple(float(v) for v in value))
-
-
-def _scalar(obj: object, field: str, *, positive: bool = False) -> None:
-    """Validate ``obj.field`` as a finite real (optionally > 0) and store it as a float."""
-    who = type(obj).__name__
+def _vec3(obj: object, field: str, limit: float = MAX_LENGTH, unit: str = "m") -> None:
+    """Validate ``obj.field`` as a real 3-vector with entries in ±``limit`` and store
+    it as a float tuple."""
     value = getattr(obj, field)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{who}: {field} must be a real number, got {type(value).__name__}")
-    if not math.isfinite(value) or (positive and value <= 0):
-        allowed = "finite and > 0" if positive else "finite"
-        raise ValueError(f"{who}: {field} = {value}; allowed {allowed}")
-    object.__setattr__(obj, field, float(value))
+    if isinstance(value, np.ndarray) and value.dtype.kind not in "iuf":
+        # A string or object array: refuse it under the field's name.
+        value = value.tolist()
+    vec = V.check_vec3(
+        value, type(obj).__name__, field, low=-limit, high=limit, unit=unit, scalar=False
+    )
+    object.__setattr__(obj, field, vec)
+
+
+def _scalar(
+    obj: object, field: str, *, positive: bool = False, limit: float = MAX_RATE, unit: str = ""
+) -> None:
+    """Validate ``obj.field`` as a real in ±``limit`` (``positive``: a length in
+    (0, MAX_LENGTH] m) and store it as a float."""
+    who, value = type(obj).__name__, getattr(obj, field)
+    if positive:
+        v = V.check_real(value, who, field, low=0.0, low_open=True, high=MAX_LENGTH, unit="m")
+    else:
+        v = V.check_real(value, who, field, low=-limit, high=limit, unit=unit)
+    object.__setattr__(obj, field, v)
+
+
+def _speed(obj: object, peak: float) -> None:
+    """Refuse a trajectory whose peak speed ``peak`` (m/s) exceeds MAX_SPEED."""
+    if not peak <= MAX_SPEED:
+        raise ValueError(
+            f"{type(obj).__name__}: peak speed {peak:g} m/s ({obj!r}); allowed <= "
+            f"{MAX_SPEED:g} m/s (lower the radius, omega or speed)"
+        )
 
 
 def _const(vec: Vec3, shape: tuple[int, ...]) -> np.ndarray:
@@ -169,9 +181,10 @@ class Helix(Reference):
 
     def __post_init__(self) -> None:
         _scalar(self, "radius", positive=True)
-        _scalar(self, "omega")
-        _scalar(self, "climb_rate")
+        _scalar(self, "omega", unit="rad/s")
+        _scalar(self, "climb_rate", limit=MAX_SPEED, unit="m/s")
         _vec3(self, "center")
+        _speed(self, math.hypot(self.radius * self.omega, self.climb_rate))
 
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
@@ -209,8 +222,9 @@ class Circle(Reference):
 
     def __post_init__(self) -> None:
         _scalar(self, "radius", positive=True)
-        _scalar(self, "omega")
+        _scalar(self, "omega", unit="rad/s")
         _vec3(self, "center")
+        _speed(self, abs(self.radius * self.omega))
 
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
@@ -232,8 +246,10 @@ class FigureEight(Reference):
 
     def __post_init__(self) -> None:
         _scalar(self, "amplitude", positive=True)
-        _scalar(self, "omega")
+        _scalar(self, "omega", unit="rad/s")
         _vec3(self, "center")
+        # |v|² = A²ω²(cos² ωt + cos² 2ωt) <= 2A²ω².
+        _speed(self, math.sqrt(2.0) * abs(self.amplitude * self.omega))
 
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
@@ -254,7 +270,8 @@ class Line(Reference):
 
     def __post_init__(self) -> None:
         _vec3(self, "start")
-        _vec3(self, "velocity")
+        _vec3(self, "velocity", limit=MAX_SPEED, unit="m/s")
+        _speed(self, math.hypot(*self.velocity))
 
     def evaluate(self, t: np.ndarray | float) -> Triple:
         """Position (m), velocity (m/s), acceleration (m/s^2), each ``t.shape + (3,)``."""
@@ -334,7 +351,7 @@ def make(name: str, **kwargs: Any) -> Reference:
         ValueError: unknown ``name`` (lists :data:`REFERENCES`) or bad parameters.
         TypeError: unknown keyword arguments (names them and the allowed ones).
     """
-    if name not in _CLASSES:
+    if not isinstance(name, str) or name not in _CLASSES:
         raise ValueError(f"make: unknown reference {name!r}; allowed {list(REFERENCES)}")
     cls = _CLASSES[name]
     allowed = [f.name for f in dataclasses.fields(cls)]

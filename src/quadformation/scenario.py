@@ -6,7 +6,11 @@ frozen. Unknown keys, wrong types and impossible values raise a ``ValueError``
 that names the key. Overrides go through the same path
 (:meth:`Scenario.replace`), so a derived scenario is validated like any other.
 
-Sections (all optional except ``n_agents``; defaults are the paper's)::
+The full schema (every key with its unit, default and allowed values, the
+valid kinds, and a worked example file) is docs/scenarios.md. In short,
+``n_agents`` and ``[initial]`` are required and every other key has a default.
+The defaults are not the paper's setup: without a ``[disturbance]`` section a
+scenario has no disturbances, and the controller uses the ``default`` gains::
 
     name, description, n_agents, expert_solves (bool: the default expert is
                   expected to solve it; tests hold shipped files to it)
@@ -26,7 +30,6 @@ Sections (all optional except ``n_agents``; defaults are the paper's)::
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -34,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _validate as V
 from . import formations, references, topology
 from .control.gains import Gains, get_gains
 from .disturbances import ATTITUDE_UNITS, Channel, channel_from_specs
@@ -45,38 +49,29 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
 
-def _check_keys(d: Mapping[str, Any], allowed: set[str], where: str) -> None:
-    if not isinstance(d, Mapping):
-        raise ValueError(f"{where}: expected a table, got {d!r}")
-    extra = set(d) - allowed
-    if extra:
-        raise ValueError(f"{where}: unknown key(s) {sorted(extra)}; allowed: {sorted(allowed)}")
+def _check_keys(d: Any, allowed: set[str], where: str) -> None:
+    V.check_table(d, where, allowed)
 
 
-def _num(v: Any, where: str, *, low: float | None = None, strict: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"{where}={v!r}: expected a finite number")
-    if low is not None and (v <= low if strict else v < low):
-        raise ValueError(f"{where}={v!r}: must be {'>' if strict else '>='} {low}")
-    return float(v)
-
-
-def _vec(v: Any, where: str, *, positive: bool = False) -> tuple[float, float, float]:
-    arr = np.asarray(v, dtype=np.float64) if not isinstance(v, str) else None
-    if arr is None or arr.shape not in ((), (3,)) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{where}={v!r}: expected a finite number or a list of 3 numbers")
-    arr = np.broadcast_to(arr, (3,))
-    if positive and np.any(arr <= 0):
-        raise ValueError(f"{where}={v!r}: every entry must be > 0")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
+def _num(
+    v: Any,
+    where: str,
+    *,
+    low: float | None = None,
+    strict: bool = False,
+    high: float | None = None,
+    unit: str = "",
+) -> float:
+    return V.check_real(v, where, low=low, low_open=strict, high=high, unit=unit)
 
 
 def _range(v: Any, where: str) -> tuple[float, float]:
-    arr = np.asarray(v, dtype=np.float64) if not isinstance(v, str) else None
-    if arr is None or arr.shape != (2,) or not np.all(np.isfinite(arr)) or arr[0] > arr[1]:
-        raise ValueError(f"{where}={v!r}: expected [low, high] with low <= high")
-    if arr[0] <= -1.0:
-        raise ValueError(f"{where}={v!r}: a relative error must stay above -1 (-100 %)")
+    lo, hi = V.MIN_RELATIVE, V.MAX_RELATIVE
+    arr = V.check_array(
+        v, where, (2,), low=lo, high=hi, describe=f"[low, high] with {lo} <= low <= high <= {hi}"
+    )
+    if arr[0] > arr[1]:
+        raise ValueError(f"{where}={V.show(v)}: expected [low, high] with low <= high")
     return (float(arr[0]), float(arr[1]))
 
 
@@ -134,7 +129,7 @@ class Actuator:
     enforced, is reported per step (``infos["saturated"]``)."""
 
     thrust_min: float = 0.0  # N
-    thrust_max_ratio: float = 4.0  # T_max = ratio · m° g
+    thrust_max_ratio: float = 4.0  # T_max = ratio·m°·g (m°·g: nominal hover thrust)
     torque_max: tuple[float, float, float] = (5.0, 5.0, 5.0)  # τ bounds (N, N, N)
     enforce: bool = False
 
@@ -278,21 +273,16 @@ def _dataclass_section(cls: type, d: Mapping[str, Any], where: str, convert: dic
     return cls(**kwargs)
 
 
-def _bool(v: Any, where: str) -> bool:
-    if not isinstance(v, bool):
-        raise ValueError(f"{where}={v!r}: expected true or false")
-    return v
+def _per(n: int, sep: str = "") -> str:
+    return f"{sep}one per agent, n_agents = {n}"
 
 
-def _points(v: Any, n: int, where: str) -> tuple[tuple[float, float, float], ...]:
-    try:
-        arr = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{where}: expected {n} points [x, y, z], got {v!r}") from None
-    if arr.shape != (n, 3) or not np.all(np.isfinite(arr)):
-        raise ValueError(
-            f"{where}: expected shape ({n}, 3) of finite numbers, got shape {arr.shape}"
-        )
+def _points(
+    v: Any, n: int, where: str, limit: float = V.MAX_LENGTH, unit: str = "m", per: str = ""
+) -> tuple[tuple[float, float, float], ...]:
+    arr = V.check_array(
+        v, where, (n, 3), low=-limit, high=limit, unit=unit, describe=f"{n} rows [x, y, z]{per}"
+    )
     return tuple(tuple(float(x) for x in row) for row in arr)  # type: ignore[return-value]
 
 
@@ -317,8 +307,6 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
     )
     kind = d.get("kind", "chain")
     args = {k: v for k, v in d.items() if k != "kind"}
-    if isinstance(args.get("leader"), list):
-        args["leader"] = list(args["leader"])
     builders = {
         "paper": topology.paper,
         "chain": topology.chain,
@@ -329,8 +317,7 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
         "edges": topology.from_edges,
         "adjacency": None,
     }
-    if kind not in builders:
-        raise ValueError(f"topology.kind={kind!r} is not one of {sorted(builders)}")
+    V.check_choice(kind, "topology.kind", sorted(builders))
     try:
         if kind == "paper":
             if args:
@@ -339,15 +326,17 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
         elif kind == "adjacency":
             _check_keys(args, {"adjacency", "leader_weights"}, where)
             topo = topology.from_adjacency(
-                np.asarray(args["adjacency"], dtype=np.float64),
-                np.asarray(args["leader_weights"], dtype=np.float64),
+                V.check_array(args["adjacency"], "topology.adjacency", (n, n), describe=_per(n)),
+                V.check_array(
+                    args["leader_weights"], "topology.leader_weights", (n,), describe=_per(n)
+                ),
             )
         elif kind == "edges":
             topo = topology.from_edges(n, args.pop("edges"), **args)
         else:
             topo = builders[kind](n, **args)
-    except TypeError as exc:
-        raise ValueError(f"topology (kind {kind!r}): {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"topology (kind {kind!r}, n_agents = {n}): {exc}") from None
     except KeyError as exc:
         raise ValueError(f"topology (kind {kind!r}): missing key {exc.args[0]!r}") from None
     if topo.n_agents != n:
@@ -356,20 +345,30 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
 
 
 def _build_formation(d: Mapping[str, Any], n: int) -> tuple[np.ndarray, str]:
-    d = dict(d)
+    d = dict(V.check_table(d, "formation"))
     if "offsets" in d:
         _check_keys(d, {"offsets", "kind"}, "formation")
-        return formations.from_array(np.asarray(d["offsets"], dtype=np.float64), n), "custom"
-    kind = d.pop("kind", "polygon")
+        lim = V.MAX_LENGTH
+        offsets = V.check_array(
+            d["offsets"],
+            "formation.offsets",
+            (n, 3),
+            low=-lim,
+            high=lim,
+            unit="m",
+            describe=_per(n),
+        )
+        return formations.from_array(offsets, n), "custom"
+    kind = V.check_choice(d.pop("kind", "polygon"), "formation.kind", formations.FORMATIONS)
     try:
         return formations.make(kind, n, **d), kind
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"formation: {exc}") from None
+        raise ValueError(f"formation (kind {kind!r}, n_agents = {n}): {exc}") from None
 
 
 def _build_reference(d: Mapping[str, Any]) -> Any:
-    d = dict(d)
-    kind = d.pop("kind", "helix")
+    d = dict(V.check_table(d, "reference"))
+    kind = V.check_choice(d.pop("kind", "helix"), "reference.kind", references.REFERENCES)
     try:
         return references.make(kind, **d)
     except (TypeError, ValueError) as exc:
@@ -381,32 +380,40 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
     spec = copy.deepcopy(dict(spec))
     if "n_agents" not in spec:
         raise ValueError("scenario: 'n_agents' is required (a whole number >= 1)")
-    n = spec["n_agents"]
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"scenario.n_agents={n!r}: expected a whole number >= 1")
-    name = spec.get("name", "custom")
-    desc = spec.get("description", "")
-    if not isinstance(name, str) or not isinstance(desc, str):
-        raise ValueError("scenario.name and scenario.description must be strings")
-    expert_solves = _bool(spec.get("expert_solves", True), "scenario.expert_solves")
+    n = V.check_int(spec["n_agents"], "scenario.n_agents", low=1, high=V.MAX_AGENTS)
+    spec["n_agents"] = n
+    name = V.check_str(spec.get("name", "custom"), "scenario.name")
+    desc = V.check_str(spec.get("description", ""), "scenario.description")
+    expert_solves = V.check_bool(spec.get("expert_solves", True), "scenario.expert_solves")
 
     time = _dataclass_section(
         TimeConfig,
         spec.get("time", {}),
         "time",
         {
-            "physics_step": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "control_period": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "duration": lambda v, w: _num(v, w, low=0.0, strict=True),
+            "physics_step": lambda v, w: _num(
+                v, w, low=V.MIN_PHYSICS_STEP, high=V.MAX_PHYSICS_STEP, unit="s"
+            ),
+            "control_period": lambda v, w: _num(
+                v, w, low=0.0, strict=True, high=V.MAX_CONTROL_PERIOD, unit="s"
+            ),
+            "duration": lambda v, w: _num(
+                v, w, low=0.0, strict=True, high=V.MAX_DURATION, unit="s"
+            ),
+            "integrator": lambda v, w: V.check_choice(v, w, sorted(INTEGRATORS)),
         },
     )
-    if time.integrator not in INTEGRATORS:
-        raise ValueError(f"time.integrator={time.integrator!r} is not one of {sorted(INTEGRATORS)}")
     ratio = time.control_period / time.physics_step
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise ValueError(
             f"time.control_period={time.control_period} must be a whole multiple (>= 1) "
             f"of time.physics_step={time.physics_step}"
+        )
+    if time.substeps > V.MAX_SUBSTEPS:
+        raise ValueError(
+            f"time.control_period={time.control_period} / time.physics_step="
+            f"{time.physics_step} = {time.substeps} physics steps per control period; "
+            f"allowed at most {V.MAX_SUBSTEPS} (raise physics_step)"
         )
     if time.max_cycles < 1:
         raise ValueError(f"time.duration={time.duration} is shorter than one control period")
@@ -421,14 +428,20 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         "randomize_arm_length",
         "randomize_moment_factor",
     )
+    pos = {"low": 0.0, "strict": True}
     vconv: dict[str, Any] = {
-        "mass": lambda v, w: _num(v, w, low=0.0, strict=True),
-        "inertia": lambda v, w: _vec(v, w, positive=True),
-        "inertia_error": _vec,
-        "mass_error": lambda v, w: _num(v, w, low=-1.0, strict=True),
-        "arm_length": lambda v, w: _num(v, w, low=0.0, strict=True),
-        "moment_factor": lambda v, w: _num(v, w, low=0.0, strict=True),
-        "gravity": lambda v, w: _num(v, w, low=0.0),
+        "mass": lambda v, w: _num(v, w, **pos, high=V.MAX_MASS, unit="kg"),
+        "inertia": lambda v, w: V.check_vec3(
+            v, w, low=0.0, low_open=True, high=V.MAX_INERTIA, unit="kg m²"
+        ),
+        "inertia_error": lambda v, w: V.check_vec3(
+            v, w, low=-V.MAX_INERTIA, high=V.MAX_INERTIA, unit="kg m²"
+        ),
+        "mass_error": lambda v, w: _num(v, w, low=V.MIN_RELATIVE, high=V.MAX_RELATIVE),
+        "arm_length": lambda v, w: _num(v, w, **pos, high=V.MAX_LENGTH, unit="m"),
+        "moment_factor": lambda v, w: _num(v, w, **pos, high=V.MAX_LENGTH, unit="m"),
+        # > 0: the thrust limits and the hover command are multiples of m°g.
+        "gravity": lambda v, w: _num(v, w, **pos, high=V.MAX_GRAVITY, unit="m/s²"),
     }
     vconv.update({k: _range for k in rng_keys})
     vehicle = _dataclass_section(Vehicle, spec.get("vehicle", {}), "vehicle", vconv)
@@ -443,40 +456,49 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         spec.get("actuator", {}),
         "actuator",
         {
-            "thrust_min": lambda v, w: _num(v, w, low=0.0),
-            "thrust_max_ratio": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "torque_max": lambda v, w: _vec(v, w, positive=True),
-            "enforce": _bool,
+            "thrust_min": lambda v, w: _num(v, w, low=0.0, unit="N"),
+            "thrust_max_ratio": lambda v, w: _num(v, w, **pos, high=V.MAX_THRUST_RATIO),
+            "torque_max": lambda v, w: V.check_vec3(
+                v, w, low=0.0, low_open=True, high=V.MAX_TORQUE, unit="N m"
+            ),
+            "enforce": V.check_bool,
         },
     )
-    if actuator.thrust_min >= actuator.thrust_max_ratio * vehicle.hover_thrust:
+    t_max = actuator.thrust_max_ratio * vehicle.hover_thrust
+    if actuator.thrust_min >= t_max:
         raise ValueError(
-            f"actuator.thrust_min={actuator.thrust_min} N must be below thrust_max_ratio·m°g"
+            f"actuator.thrust_min={actuator.thrust_min} N must be below thrust_max_ratio·m°g "
+            f"= {actuator.thrust_max_ratio:g} · {vehicle.mass:g} kg · {vehicle.gravity:g} m/s² "
+            f"= {t_max:g} N"
         )
 
     ini = spec.get("initial", {})
     _check_keys(ini, {"positions", "attitudes", "region"}, "initial")
+    angles = {"limit": V.MAX_ANGLE, "unit": "rad"}
     if "positions" in ini and "region" in ini:
         raise ValueError("initial: give either 'positions' or 'region', not both")
     if "positions" not in ini and "region" not in ini:
         raise ValueError("initial: needs 'positions' (n x 3) or 'region' [[low], [high]]")
     region = None
     if "region" in ini:
-        r = _points(ini["region"], 2, "initial.region")
+        r = _points(ini["region"], 2, "initial.region", per=": [low x, y, z], [high x, y, z]")
         if any(lo > hi for lo, hi in zip(r[0], r[1], strict=True)):
             raise ValueError(f"initial.region={ini['region']!r}: low must not exceed high")
         region = r
     initial = Initial(
-        positions=_points(ini["positions"], n, "initial.positions") if "positions" in ini else None,
-        attitudes=_points(ini["attitudes"], n, "initial.attitudes") if "attitudes" in ini else None,
+        positions=_points(ini["positions"], n, "initial.positions", per=_per(n, ", "))
+        if "positions" in ini
+        else None,
+        attitudes=_points(ini["attitudes"], n, "initial.attitudes", **angles, per=_per(n, ", "))
+        if "attitudes" in ini
+        else None,
         region=region,
     )
 
     dist = spec.get("disturbance", {})
     _check_keys(dist, {"attitude_unit", "position", "attitude"}, "disturbance")
     unit = dist.get("attitude_unit", "angular_acceleration")
-    if unit not in ATTITUDE_UNITS:
-        raise ValueError(f"disturbance.attitude_unit={unit!r} is not one of {ATTITUDE_UNITS}")
+    V.check_choice(unit, "disturbance.attitude_unit", ATTITUDE_UNITS)
     pos_dist = channel_from_specs(
         dist.get("position", []), channel="position", where="disturbance.position"
     )
@@ -484,10 +506,10 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         dist.get("attitude", []), channel="attitude", where="disturbance.attitude"
     )
 
-    ctrl = dict(spec.get("controller", {}))
+    ctrl = dict(V.check_table(spec.get("controller", {}), "controller"))
     preset = ctrl.pop("gains", "default")
     try:
-        gains = get_gains(preset).replace(**ctrl)
+        gains = get_gains(preset, "controller.gains").replace(**ctrl)
     except TypeError as exc:
         raise ValueError(f"controller: {exc}") from None
 
@@ -496,19 +518,27 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         spec.get("sensor_noise", {}),
         "sensor_noise",
         {
-            k: (lambda v, w: _num(v, w, low=0.0))
-            for k in ("position", "velocity", "attitude", "rate")
+            k: (lambda v, w, hi=hi, u=u: _num(v, w, low=0.0, high=hi, unit=u))
+            for k, hi, u in (
+                ("position", V.MAX_LENGTH, "m"),
+                ("velocity", V.MAX_SPEED, "m/s"),
+                ("attitude", V.MAX_ANGLE, "rad"),
+                ("rate", V.MAX_RATE, "rad/s"),
+            )
         },
     )
-    opt_pos = lambda v, w: None if v is None else _num(v, w, low=0.0, strict=True)  # noqa: E731
+    length = {"high": V.MAX_LENGTH, "unit": "m"}
+    opt_pos = lambda v, w: None if v is None else _num(v, w, **pos, **length)  # noqa: E731
     term = _dataclass_section(
         Termination,
         spec.get("termination", {}),
         "termination",
         {
-            "tilt_limit_deg": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "bound_radius": lambda v, w: _num(v, w, low=0.0, strict=True),
-            "ground_height": lambda v, w: None if v is None else _num(v, w),
+            "tilt_limit_deg": lambda v, w: _num(v, w, **pos, high=360.0, unit="deg"),
+            "bound_radius": lambda v, w: _num(v, w, **pos, **length),
+            "ground_height": lambda v, w: (
+                None if v is None else _num(v, w, low=-V.MAX_LENGTH, **length)
+            ),
             "collision_radius": opt_pos,
         },
     )
@@ -550,6 +580,53 @@ def list_scenarios() -> list[str]:
     return sorted(names)
 
 
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except (OSError, ValueError):  # a name too long, or with a NUL byte
+        return False
+
+
+def _is_dir(path: Path) -> bool:
+    try:
+        return path.is_dir()
+    except (OSError, ValueError):
+        return False
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    """The table of a UTF-8 TOML file; any failure is a ValueError naming the path."""
+    where = f"scenario file {str(path)!r}"
+    try:
+        if path.is_dir():
+            raise ValueError(f"{where} is a directory; expected a TOML file")
+        if not path.exists():
+            raise ValueError(f"{where} does not exist")
+        data = path.read_bytes()
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, ValueError) and str(exc).startswith(where):
+            raise
+        raise ValueError(f"{where} cannot be read: {exc}") from None
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ValueError(f"{where} is UTF-16 text; TOML files must be UTF-8")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{where} is not UTF-8 text (byte {data[exc.start]:#04x} at offset {exc.start}); "
+            "TOML files must be UTF-8"
+        ) from None
+    if "\x00" in text:
+        raise ValueError(
+            f"{where} holds NUL bytes at offset {data.index(0)} (UTF-16 text or a binary "
+            "file?); TOML files must be UTF-8 text"
+        )
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{where} is not valid TOML: {exc}") from None
+
+
 def load_scenario(
     name_or_path: str | Path | Scenario | Mapping[str, Any], **overrides: Any
 ) -> Scenario:
@@ -571,18 +648,21 @@ def load_scenario(
     path = Path(key)
     if not path.suffix:
         for d in _scenario_dirs():
-            if (d / f"{key}.toml").is_file():
+            if _is_file(d / f"{key}.toml"):
                 path = d / f"{key}.toml"
                 break
         else:
-            raise ValueError(f"scenario={key!r} is not one of {list_scenarios()} nor a file path")
-    if not path.is_file():
-        raise ValueError(f"scenario file {str(path)!r} does not exist")
-    try:
-        with path.open("rb") as fh:
-            spec = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+            # An existing file without a suffix is read below, like any other path.
+            if _is_dir(path):
+                raise ValueError(
+                    f"scenario={key!r} is a directory; expected a TOML file or one of "
+                    f"{list_scenarios()}"
+                )
+            if not _is_file(path):
+                raise ValueError(
+                    f"scenario={key!r} is not one of {list_scenarios()} nor a file path"
+                )
+    spec = _read_toml(path)
     spec.setdefault("name", path.stem)
     try:
         return Scenario.from_dict(_merge(spec, overrides))

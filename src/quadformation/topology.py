@@ -40,6 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _validate as V
+from ._validate import MAX_WEIGHT
+
 __all__ = [
     "Topology",
     "chain",
@@ -106,13 +109,8 @@ class Topology:
             value = np.array(value, dtype=dtype, copy=True)
             value.setflags(write=False)
             object.__setattr__(self, field, value)
-        if not isinstance(self.directed, (bool, np.bool_)):
-            raise TypeError(
-                f"topology: directed must be a bool, got {type(self.directed).__name__}"
-            )
-        object.__setattr__(self, "directed", bool(self.directed))
-        if not isinstance(self.name, str):
-            raise TypeError(f"topology: name must be a str, got {type(self.name).__name__}")
+        object.__setattr__(self, "directed", V.check_bool(self.directed, "topology", "directed"))
+        V.check_str(self.name, "topology", "name")
         self.validate()
 
     # ------------------------------------------------------------------ sizes
@@ -189,11 +187,12 @@ class Topology:
                 "only a single agent may have no neighbours"
             )
 
-        bad = ~np.isfinite(b) | (b < 0)
+        bad = ~np.isfinite(b) | (b < 0) | (b > MAX_WEIGHT)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
-                f"topology: leader weight b[{i}] = {b[i]}; leader weights must be finite and >= 0"
+                f"topology: leader weight b[{i}] = {b[i]}; leader weights must be finite, "
+                f">= 0 and <= {MAX_WEIGHT:g}"
             )
         if not (b > 0).any():
             raise ValueError(
@@ -218,12 +217,12 @@ class Topology:
                 f"topology: neighbors[{rows[e]}, {slots[e]}] = {cols[e]} is not an "
                 f"agent index; allowed 0..{n - 1}"
             )
-        bad = ~np.isfinite(vals) | (vals <= 0)
+        bad = ~np.isfinite(vals) | (vals <= 0) | (vals > MAX_WEIGHT)
         if bad.any():
             e = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"topology: weight A[{rows[e]}, {cols[e]}] = {vals[e]}; edge weights "
-                "must be finite and > 0 (drop the edge instead of using 0)"
+                f"must be finite, > 0 and <= {MAX_WEIGHT:g} (drop the edge instead of using 0)"
             )
         loops = cols == rows
         if loops.any():
@@ -334,27 +333,32 @@ def _bfs(adj: list[np.ndarray], starts: np.ndarray, label: np.ndarray, value: in
 
 # ---------------------------------------------------------------- arg checks
 def _check_n(n: object, who: str, minimum: int = 1) -> int:
-    if isinstance(n, (bool, np.bool_)) or not isinstance(n, numbers.Integral):
-        raise TypeError(f"{who}: n must be an int, got {type(n).__name__}")
-    if n < minimum:
-        raise ValueError(f"{who}: n = {n}; allowed n >= {minimum}")
-    return int(n)
+    return V.check_int(n, who, "n", low=minimum)
 
 
 def _check_weight(weight: object, who: str) -> float:
-    if isinstance(weight, (bool, np.bool_)) or not isinstance(weight, numbers.Real):
-        raise TypeError(f"{who}: weight must be a real number, got {type(weight).__name__}")
-    if not (np.isfinite(weight) and weight > 0):
-        raise ValueError(f"{who}: weight = {weight}; allowed finite weight > 0")
-    return float(weight)
+    return V.check_real(weight, who, "weight", low=0.0, low_open=True, high=MAX_WEIGHT)
 
 
 def _check_index(value: object, n: int, who: str, field: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{who}: {field} must be an int agent index, got {value!r}")
+        raise V.ConfigTypeError(
+            f"{who}: {field} = {V.show(value)} is a {type(value).__name__}; "
+            f"expected an agent index 0..{n - 1}"
+        )
     if not 0 <= value < n:
         raise ValueError(f"{who}: {field} = {value}; allowed agent indices 0..{n - 1}")
     return int(value)
+
+
+def _as_array(value: object, who: str, field: str) -> np.ndarray:
+    """``np.asarray(value)``, with ragged nesting reported under the argument's name."""
+    try:
+        return np.asarray(value)
+    except (ValueError, TypeError):
+        raise ValueError(
+            f"{who}: {field} = {V.show(value)} is not a rectangular array of numbers"
+        ) from None
 
 
 def _leader_vector(leader: LeaderSpec, n: int, who: str) -> np.ndarray:
@@ -437,6 +441,7 @@ def chain(
 ) -> Topology:
     """Path graph 0 - 1 - ... - (n-1); directed means agent i receives from i - 1."""
     n = _check_n(n, "chain")
+    directed = V.check_bool(directed, "chain", "directed")
     weight = _check_weight(weight, "chain")
     b = _leader_vector(leader, n, "chain")
     src = np.arange(n - 1)
@@ -453,6 +458,7 @@ def ring(
     """Cycle graph on n >= 3 agents; directed means i receives from (i - 1) mod n."""
     # n <= 2 would make the closing edge duplicate the path edge; use chain() there.
     n = _check_n(n, "ring", minimum=3)
+    directed = V.check_bool(directed, "ring", "directed")
     weight = _check_weight(weight, "ring")
     b = _leader_vector(leader, n, "ring")
     src = np.arange(n)
@@ -477,6 +483,7 @@ def star(
     """
     n = _check_n(n, "star")
     hub = _check_index(hub, n, "star", "hub")
+    directed = V.check_bool(directed, "star", "directed")
     weight = _check_weight(weight, "star")
     b = _leader_vector(hub if leader is None else leader, n, "star")
     dst = np.delete(np.arange(n), hub)
@@ -523,19 +530,12 @@ def random_connected(
     """
     who = "random_connected"
     n = _check_n(n, who)
+    directed = V.check_bool(directed, who, "directed")
     weight = _check_weight(weight, who)
-    if isinstance(edge_probability, (bool, np.bool_)) or not isinstance(
-        edge_probability, numbers.Real
-    ):
-        raise TypeError(
-            f"{who}: edge_probability must be a real number, got {type(edge_probability).__name__}"
-        )
-    if not (np.isfinite(edge_probability) and 0.0 <= edge_probability <= 1.0):
-        raise ValueError(f"{who}: edge_probability = {edge_probability}; allowed [0, 1]")
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral):
-        raise TypeError(f"{who}: seed must be an int, got {type(seed).__name__}")
+    edge_probability = V.check_real(edge_probability, who, "edge_probability", low=0.0, high=1.0)
+    seed = V.check_int(seed, who, "seed", low=0)
     b = _leader_vector(leader, n, who)
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(seed)
 
     root = int(np.flatnonzero(b > 0)[0]) if (b > 0).any() else 0
     others = np.delete(np.arange(n), root)
@@ -618,7 +618,8 @@ def from_edges(
     """
     who = "from_edges"
     n = _check_n(n, who)
-    e = np.asarray(edges)
+    directed = V.check_bool(directed, who, "directed")
+    e = _as_array(edges, who, "edges")
     if e.size == 0:
         e = np.zeros((0, 2), dtype=np.int64)
     if e.ndim != 2 or e.shape[1] != 2:
@@ -635,7 +636,7 @@ def from_edges(
     if weights is None:
         w = np.ones(e.shape[0])
     else:
-        w = np.asarray(weights)
+        w = _as_array(weights, who, "weights")
         if w.dtype.kind not in "iuf":
             raise TypeError(f"{who}: weights must be real numbers, got dtype {w.dtype}")
         if w.shape != (e.shape[0],):
@@ -670,8 +671,8 @@ def from_adjacency(
     ``directed`` is inferred as ``not np.array_equal(A, A.T)``.
     """
     who = "from_adjacency"
-    a = np.asarray(A)
-    bb = np.asarray(b)
+    a = _as_array(A, who, "A")
+    bb = _as_array(b, who, "b")
     for field, arr in (("A", a), ("b", bb)):
         if arr.dtype.kind not in "iuf":
             raise TypeError(f"{who}: {field} must hold real numbers, got dtype {arr.dtype}")

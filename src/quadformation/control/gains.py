@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _validate as V
 from .laws import DERIVATIVE_SOURCES
 
 
@@ -70,25 +71,24 @@ class Gains:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            where = f"gains.{f.name}"
             if f.name == "derivative":
-                if v not in DERIVATIVE_SOURCES:
-                    raise ValueError(
-                        f"gains.derivative={v!r} is not one of {sorted(DERIVATIVE_SOURCES)}"
-                    )
-            elif f.type in ("bool", bool):
-                if not isinstance(v, bool | np.bool_):
-                    raise TypeError(f"gains.{f.name}={v!r}: expected true or false")
+                V.check_choice(v, where, sorted(DERIVATIVE_SOURCES))
+                continue
+            if f.type in ("bool", bool):
+                v = V.check_bool(v, where)
+            # α = 1 is the linear (Lipschitz, asymptotic) PD limit; Theorems 11
+            # and 15 need α < 1 for finite time.
+            elif f.name in ("alpha1", "beta1"):
+                v = V.check_real(v, where, low=0.0, low_open=True, high=1.0)
+            elif f.name == "tilt_limit_deg":
+                v = V.check_real(v, where, low=0.0, high=90.0, high_open=True, unit="deg")
+            elif f.name == "psi_d":
+                v = V.check_real(v, where, low=-V.MAX_ANGLE, high=V.MAX_ANGLE, unit="rad")
             else:
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    raise TypeError(f"gains.{f.name}={v!r}: expected a finite number")
-                # α = 1 is the linear (Lipschitz, asymptotic) PD limit; Theorems 11
-                # and 15 need α < 1 for finite time.
-                if f.name in ("alpha1", "beta1") and not 0.0 < v <= 1.0:
-                    raise ValueError(f"gains.{f.name}={v!r}: must lie in (0, 1]")
-                if f.name == "tilt_limit_deg" and not 0.0 <= v < 90.0:
-                    raise ValueError(f"gains.tilt_limit_deg={v!r}: must lie in [0, 90)")
-                if f.name not in ("psi_d", "tilt_limit_deg") and v <= 0.0:
-                    raise ValueError(f"gains.{f.name}={v!r}: must be > 0")
+                v = V.check_real(v, where, low=0.0, low_open=True, high=V.MAX_GAIN)
+            # Canonical types (a NumPy scalar becomes a float, np.bool_ a bool).
+            object.__setattr__(self, f.name, v)
 
     @property
     def alpha2(self) -> float:
@@ -150,13 +150,11 @@ DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none", t
 PRESETS: dict[str, Gains] = {"paper": PAPER, "default": DEFAULT}
 
 
-def get_gains(gains: str | Gains) -> Gains:
-    """Resolve a preset name or pass a ``Gains`` through."""
+def get_gains(gains: str | Gains, where: str = "gains") -> Gains:
+    """Resolve a preset name or pass a ``Gains`` through; ``where`` names it in errors."""
     if isinstance(gains, Gains):
         return gains
-    if gains not in PRESETS:
-        raise ValueError(f"gains={gains!r} is not a preset; choose one of {sorted(PRESETS)}")
-    return PRESETS[gains]
+    return PRESETS[V.check_choice(gains, where, sorted(PRESETS))]
 
 
 def observer_condition(k1: float, k2: float, bound: float) -> float | None:
