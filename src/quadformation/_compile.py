@@ -12,11 +12,16 @@ lets LLVM vectorise a function's loops with 512-bit registers where the CPU has 
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import sys
 import types
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from numba import njit
 from numba import types as nbtypes
+from numba.core import event as numba_event
 from numba.extending import intrinsic
 
 
@@ -137,3 +142,112 @@ def prefer_wide_vectors(typingctx):  # pragma: no cover - compiled
         return context.get_dummy_value()
 
     return nbtypes.none(), codegen
+
+
+# -- telling the user that kernels compile ----------------------------------------------
+# numba compiles a kernel on its first call in a process whose cache has none for this
+# CPU (a cache hit fires no "numba:compile" event). The large ones take seconds to a
+# minute, silently: the step kernel's copies (``world._KERNELS``) and the expert's.
+# The first such compile in a process writes one line to stderr (the logger
+# "quadformation.compile", which users may silence or redirect); every compile of a
+# project kernel, large or small, calls the hooks of :func:`while_compiling`, which
+# progress bars use to say that they wait on the compiler.
+
+
+class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
+    """Writes to whatever ``sys.stderr`` is when a record comes (a redirection made
+    after import is followed)."""
+
+    @property  # type: ignore[override]
+    def stream(self) -> Any:
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value: Any) -> None:
+        pass
+
+
+COMPILE_LOG = logging.getLogger("quadformation.compile")
+if not COMPILE_LOG.handlers:
+    _handler = _StderrHandler()
+    _handler.setFormatter(logging.Formatter("%(message)s"))
+    COMPILE_LOG.addHandler(_handler)
+    COMPILE_LOG.setLevel(logging.INFO)
+    COMPILE_LOG.propagate = False
+
+# About how long a large kernel's first compile takes on two quiet cores, for the notice
+# (docs/performance.md has the measurements).
+_LARGE_KERNELS = ("_kernel_", "_expert_kernel")
+_NOTICE = (
+    "quadformation: compiling {what} for this CPU ({cpu}, {bits}-bit vectors), about "
+    "10-30 s; once per machine, then cached ({cache}). Other kernels compile on their "
+    "first use; `quadformation compile` compiles them all ahead of time."
+)
+
+
+def _describe(name: str) -> str:
+    """A kernel's name for the notice: ``_kernel_acceleration_levant_parallel`` is the
+    threaded step kernel of acceleration mode with Levant's differentiator."""
+    if name.startswith("_kernel_"):
+        variant, threads = name[len("_kernel_") :].rsplit("_", 1)
+        size = "threaded, for 64 envs or more" if threads == "parallel" else "one env"
+        return f"the physics step kernel ({variant.replace('_', ' ')} mode, {size})"
+    return "the expert policy's kernel"
+
+
+class _CompileWatch(numba_event.Listener):
+    """Notices the start and end of every numba compile of a project function."""
+
+    def __init__(self) -> None:
+        self.depth = 0  # nested compiles of project functions (helpers inside a kernel)
+        self.noticed = False
+        self.hooks: list[Callable[[bool], None]] = []
+
+    @staticmethod
+    def _ours(event: numba_event.Event) -> str | None:
+        fn = getattr(event.data.get("dispatcher"), "py_func", None)
+        module = getattr(fn, "__module__", "") or ""
+        return fn.__qualname__ if module.startswith("quadformation") else None
+
+    def on_start(self, event: numba_event.Event) -> None:
+        name = self._ours(event)
+        if name is None:
+            return
+        self.depth += 1
+        if self.depth > 1:
+            return
+        if not self.noticed and name.startswith(_LARGE_KERNELS):
+            self.noticed = True
+            from numba.core import config
+
+            cpu, _ = target_cpu()
+            cache = config.CACHE_DIR or "in __pycache__ beside the package's modules"
+            what = _describe(name)
+            COMPILE_LOG.info(
+                _NOTICE.format(what=what, cpu=cpu, bits=TARGET_VECTOR_BITS, cache=cache)
+            )
+        for hook in list(self.hooks):
+            hook(True)
+
+    def on_end(self, event: numba_event.Event) -> None:
+        if self._ours(event) is None:
+            return
+        self.depth -= 1
+        if self.depth == 0:
+            for hook in list(self.hooks):
+                hook(False)
+
+
+_WATCH = _CompileWatch()
+numba_event.register("numba:compile", _WATCH)
+
+
+@contextlib.contextmanager
+def while_compiling(hook: Callable[[bool], None]) -> Iterator[None]:
+    """Call ``hook(True)`` when a compile of a project kernel starts and ``hook(False)``
+    when it ends, inside the block (for progress bars: "compiling")."""
+    _WATCH.hooks.append(hook)
+    try:
+        yield
+    finally:
+        _WATCH.hooks.remove(hook)

@@ -107,6 +107,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from . import metrics, world
+from . import progress as progress_bars
 from .codes import CRASH_REASONS
 from .envs.core import FormationCore
 from .envs.core import build_core as make_core
@@ -641,13 +642,7 @@ def _episode_metrics(
 
 # -- the harness -----------------------------------------------------------------------------
 def _progress(total: int, enabled: bool) -> Any:
-    if not enabled:
-        return None
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:
-        return None
-    return tqdm(total=total, desc="benchmark", unit="pair")
+    return progress_bars.bar(total, "benchmark", "pair", enabled)
 
 
 def _curve_mean(x: np.ndarray) -> np.ndarray:
@@ -713,36 +708,37 @@ def run_benchmark(
     cache: dict[Path, Any] = {}
     bar = _progress(len(scs) * len(labelled), progress)
     try:
-        for sc_spec in scs:
-            sc = load_scenario(sc_spec, **over) if over else load_scenario(sc_spec)
-            sc_label = _scenario_label(sc_spec)
-            for label, spec in labelled:
-                if bar is not None:
-                    bar.set_postfix_str(f"{label} @ {sc_label}")
-                else:
-                    log.info("benchmark: %s on %s", label, sc_label)
-                core = make_core(sc, episodes)
-                policy = resolve_policy(spec, core, _cache=cache)
-                batch = run_episodes(policy, core, seed)
-                row: dict[str, Any] = {
-                    "policy": label,
-                    "scenario": sc_label,
-                    "episodes": episodes,
-                    "seed": seed,
-                    "n_agents": sc.n_agents,
-                    "duration": sc.time.duration,
-                }
-                for key in METRICS:
-                    row[key] = summarize(ep[key] for ep in batch.episodes)
-                row["per_episode"] = batch.episodes
-                rows.append(row)
-                curves[(sc_label, label)] = (
-                    batch.t,
-                    _curve_mean(batch.formation_error),
-                    _curve_mean(batch.centroid_error),
-                )
-                if bar is not None:
-                    bar.update(1)
+        with progress_bars.showing_compiles(bar):
+            for sc_spec in scs:
+                sc = load_scenario(sc_spec, **over) if over else load_scenario(sc_spec)
+                sc_label = _scenario_label(sc_spec)
+                for label, spec in labelled:
+                    if bar is not None:
+                        bar.set_postfix_str(f"{label} @ {sc_label}")
+                    else:
+                        log.info("benchmark: %s on %s", label, sc_label)
+                    core = make_core(sc, episodes)
+                    policy = resolve_policy(spec, core, _cache=cache)
+                    batch = run_episodes(policy, core, seed)
+                    row: dict[str, Any] = {
+                        "policy": label,
+                        "scenario": sc_label,
+                        "episodes": episodes,
+                        "seed": seed,
+                        "n_agents": sc.n_agents,
+                        "duration": sc.time.duration,
+                    }
+                    for key in METRICS:
+                        row[key] = summarize(ep[key] for ep in batch.episodes)
+                    row["per_episode"] = batch.episodes
+                    rows.append(row)
+                    curves[(sc_label, label)] = (
+                        batch.t,
+                        _curve_mean(batch.formation_error),
+                        _curve_mean(batch.centroid_error),
+                    )
+                    if bar is not None:
+                        bar.update(1)
     finally:
         if bar is not None:
             bar.close()

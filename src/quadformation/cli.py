@@ -144,6 +144,17 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compile(args: argparse.Namespace) -> int:
+    from ._compile import TARGET_VECTOR_BITS, target_cpu
+    from .warmup import compile_all
+
+    cpu, _ = target_cpu()
+    print(f"compiling every kernel for {cpu} ({TARGET_VECTOR_BITS}-bit vectors)", flush=True)
+    total = compile_all(lambda line: print(f"  {line}", flush=True))
+    print(f"done in {total:.0f} s; later processes on this machine load them from the cache")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="quadformation", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -218,6 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="reset seed: initial conditions, parameters, disturbances, noise (default: 0)",
     )
     v.set_defaults(func=_render)
+
+    c = sub.add_parser(
+        "compile",
+        help="compile every numba kernel for this CPU ahead of time (for docker images, "
+        "cluster nodes and CI); later processes load them from numba's cache",
+    )
+    c.set_defaults(func=_compile)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=_scenarios)

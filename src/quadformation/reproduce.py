@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__, metrics
+from . import progress as progress_bars
 from .control.gains import PRESETS, check_observer_gains
 from .rollout import Rollout, simulate
 from .scenario import load_scenario
@@ -929,15 +930,7 @@ def _pyplot() -> Any:
 
 
 def _bar(items: list[Any], enabled: bool, desc: str) -> Iterator[Any]:
-    if enabled:
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:
-            pass
-        else:
-            yield from tqdm(items, desc=desc, unit="run")
-            return
-    yield from items
+    return progress_bars.iterate(items, desc, "run", enabled)
 
 
 def _robust_ylim(ax: Any, t: np.ndarray, *series: np.ndarray) -> None:
