@@ -1,6 +1,7 @@
 """Speed benchmarks of quadformation against MPE2 and VMAS, in one run, on one machine.
 
     python benchmarks/run.py [--quick] [--out results/bench.json] [--plot PATH] [--peers all]
+                             [--target host|avx2]
 
 Prints a markdown table and writes JSON (machine, versions, date, every number).
 Every ratio in the table is against the peer measured in the same run, in the
@@ -24,7 +25,17 @@ Sections (numbers as in issue 5):
  3. one env, n = 10, 100, 1000 on a ring: cost per agent-step (core and ParallelEnv).
  4. expert: agent-actions/s at B·n = 12,288 rows, latency of one call at n = 3.
  5. resident memory added by B = 4096 × n = 3 (core + SB3 VecEnv), fresh subprocess.
- 6. raw ``world.step`` kernel: agent-substeps/s at batch 1 and 10,000.
+ 6. raw ``world.step`` kernel: agent-substeps/s at batch 1 and 10,000; beside it the
+    target's float64 peak (a loop of independent packed FMAs on every thread), and
+    the kernel's cost per agent-substep in units of that peak.
+ 7. cold start: the first ParallelEnv step on ``paper`` (reset and step) in a fresh
+    process with an empty numba cache, seconds.
+
+``--target avx2`` (or ``QF_BENCH_TARGET=avx2``) measures an AVX2 machine on any
+x86-64 host: the script runs itself again with numba compiling for Haswell (AVX2 +
+FMA, ``quadformation._compile.AVX2_TARGET``) and torch's kernels, VMAS's, limited to
+AVX2 (``ATEN_CPU_CAPABILITY=avx2``), so both contenders are built for the same CPU.
+``host`` (default) compiles for the machine's own CPU. The JSON records the target.
 """
 
 from __future__ import annotations
@@ -53,7 +64,10 @@ except ImportError:  # a source checkout without `pip install -e .`
     sys.path.insert(0, str(ROOT / "src"))
     import quadformation as qf
 
+from numba import njit, prange  # noqa: E402
+
 from quadformation import formation_v0, world  # noqa: E402
+from quadformation._compile import prefer_wide_vectors  # noqa: E402
 
 
 # --------------------------------------------------------------------------- timing
@@ -119,7 +133,44 @@ def machine() -> dict[str, object]:
         "versions": versions,
         "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "load_average_at_start": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "target": target_info(),
     }
+
+
+def target_info() -> dict[str, object]:
+    """What the kernels are compiled for (numba) and what torch's kernels use."""
+    from quadformation import _compile
+
+    cpu, _ = _compile.target_cpu()
+    info: dict[str, object] = {
+        "numba_cpu": cpu,
+        "vector_bits": _compile.TARGET_VECTOR_BITS,
+        "name": os.environ.get("QF_BENCH_TARGET", "host"),
+    }
+    try:
+        import torch
+
+        info["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+    except (ImportError, AttributeError):
+        info["torch_cpu_capability"] = None
+    return info
+
+
+# The environment of an AVX2 run (--target avx2): numba's and torch's.
+AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "QF_BENCH_TARGET": "avx2"}
+
+
+def _as_target(target: str, argv: list[str]) -> None:
+    """Run this script again under ``target``'s environment, unless it already is."""
+    from quadformation._compile import AVX2_TARGET
+
+    if target == "host":
+        return
+    wanted = {**AVX2_TARGET, **AVX2_ENV}
+    if all(os.environ.get(k) == v for k, v in wanted.items()):
+        return
+    env = {**os.environ, **wanted}
+    os.execve(sys.executable, [sys.executable, str(Path(__file__).resolve()), *argv], env)
 
 
 # --------------------------------------------------------------------------- peers
@@ -468,6 +519,62 @@ def bench_physics(cfg: dict) -> dict:
     return out
 
 
+def _fma_chains(seeds, a, b, iters, out):  # pragma: no cover - compiled
+    """``iters`` rounds of x = x·a + b on 64 independent values per thread: LLVM packs
+    them into the target's widest vectors, enough chains in flight to hide the FMA's
+    latency. 2·64·iters flops per thread."""
+    prefer_wide_vectors()
+    for c in prange(seeds.shape[0]):
+        x = seeds[c].copy()
+        for _ in range(iters):
+            for j in range(64):
+                x[j] = x[j] * a + b
+        out[c] = x.sum()
+
+
+def bench_peak(cfg: dict) -> dict:
+    """The target's float64 peak: packed FMAs on every numba thread, flop/s."""
+    import numba
+
+    kernel = njit(parallel=True, fastmath={"contract"})(_fma_chains)
+    threads = numba.get_num_threads()
+    seeds = np.random.default_rng(0).uniform(0.5, 1.0, (threads, 64))
+    out = np.empty(threads)
+    iters = cfg["peak_iters"]
+    kernel(seeds, 0.999, 1e-3, 10, out)  # compile
+    t = compare({"p": lambda: kernel(seeds, 0.999, 1e-3, iters, out)}, cfg["repeats"], 0.2)["p"]
+    return {"threads": threads, "flops_per_s": 2 * 64 * iters * threads / t}
+
+
+_COLD_START = """
+import time, numpy as np
+t0 = time.perf_counter()
+from quadformation import formation_v0
+t1 = time.perf_counter()
+env = formation_v0.parallel_env(scenario="paper")
+env.reset(seed=0)
+env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+"""
+
+
+def bench_cold_start(cfg: dict) -> dict:
+    """Import, then reset and first step of a ParallelEnv on paper, in a fresh process
+    with an empty numba cache (every kernel it needs compiles)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
+        res = subprocess.run(
+            [sys.executable, "-c", _COLD_START], capture_output=True, text=True, check=True, env=env
+        )
+    import_s, first_step_s = (float(v) for v in res.stdout.split()[-2:])
+    notice = [line for line in res.stderr.splitlines() if line.startswith("quadformation:")]
+    return {"import_s": import_s, "first_step_s": first_step_s, "notice": notice}
+
+
 # --------------------------------------------------------------------------- report
 def _f(x: float) -> str:
     if x >= 1e5:
@@ -549,10 +656,25 @@ def table(r: dict) -> str:
         f"| {_f(m['core_mb'])} / {_f(m['core_and_sb3_mb'])} | | | < 300 "
         f"| {ok(m['core_and_sb3_mb'] < 300)} |",
     ]
+    peak, cold = r["peak"], r["cold_start"]
     for B in bs:
+        rate = ph[str(B)]["agent_substeps_per_s"]
         rows.append(
-            f"| 6 | world.step kernel, batch {B:,}×3, agent-substeps/s "
-            f"| {_f(ph[str(B)]['agent_substeps_per_s'])} | | | | |"
+            f"| 6 | world.step kernel, batch {B:,}×3, agent-substeps/s | {_f(rate)} | | | | |"
+        )
+    rows.append(
+        f"| 6 | float64 peak of the target ({r['machine']['target']['vector_bits']}-bit "
+        f"FMAs, {peak['threads']} threads), Gflop/s; kernel at batch {bs[-1]:,} in flops "
+        f"of that peak per agent-substep | {peak['flops_per_s'] / 1e9:.1f}; "
+        f"{_f(peak['flops_per_s'] / ph[str(bs[-1])]['agent_substeps_per_s'])} | | | | |"
+    )
+    if cold is None:
+        rows.append("| 7 | cold start: skipped (--quick) | | | | ≤ 15 s | n/a |")
+    else:
+        rows.append(
+            f"| 7 | cold start: first ParallelEnv step on paper, empty numba cache, s "
+            f"(import {cold['import_s']:.1f} s before it) | {cold['first_step_s']:.1f} "
+            f"| | | ≤ 15 | {ok(cold['first_step_s'] <= 15)} |"
         )
     rows += [
         "",
@@ -625,6 +747,7 @@ CONFIGS = {
         "batches": (1, 4, 16, 64, 256, 1024, 4096),
         "expert_rows": 12288,
         "physics_batches": (1, 10000),
+        "peak_iters": 200_000,
     },
     "quick": {
         "repeats": 2,
@@ -635,6 +758,7 @@ CONFIGS = {
         "batches": (1, 16, 128),
         "expert_rows": 384,
         "physics_batches": (1, 256),
+        "peak_iters": 2_000,
     },
 }
 
@@ -659,8 +783,17 @@ def main(argv: list[str] | None = None) -> int:
         help="peers to measure: all (default; env QF_BENCH_PEERS), none, or a comma list of "
         "mpe,vmas. A peer that is not installed is skipped with a note in the table.",
     )
+    ap.add_argument(
+        "--target",
+        choices=("host", "avx2"),
+        default=os.environ.get("QF_BENCH_TARGET", "host"),
+        help="CPU the kernels (and VMAS's torch) are built for: host (default; env "
+        "QF_BENCH_TARGET) or avx2 (Haswell: AVX2 + FMA, on any x86-64 host)",
+    )
     ap.add_argument("--memory-probe", type=int, default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    raw = list(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(raw)
+    _as_target(args.target, raw)
     if args.memory_probe is not None:
         print(json.dumps(memory_probe(args.memory_probe)))
         return 0
@@ -676,6 +809,8 @@ def main(argv: list[str] | None = None) -> int:
     res["expert"] = bench_expert(cfg)
     res["memory"] = bench_memory(cfg)
     res["physics"] = bench_physics(cfg)
+    res["peak"] = bench_peak(cfg)
+    res["cold_start"] = None if args.quick else bench_cold_start(cfg)
     res["machine"]["load_average_at_end"] = (  # type: ignore[index]
         os.getloadavg() if hasattr(os, "getloadavg") else None
     )
@@ -685,7 +820,8 @@ def main(argv: list[str] | None = None) -> int:
     m = res["machine"]
     print(md)
     print(
-        f"\n{m['cpu']}, {m['cores']} cores; {m['versions']}; {m['date']}; "  # type: ignore[index]
+        f"\n{m['cpu']}, {m['cores']} cores; target {m['target']}; "  # type: ignore[index]
+        f"{m['versions']}; {m['date']}; "  # type: ignore[index]
         f"load average {m['load_average_at_start']} at start, "  # type: ignore[index]
         f"{m['load_average_at_end']} at end; "  # type: ignore[index]
         f"{res['seconds']:.0f} s{' (--quick)' if args.quick else ''}"

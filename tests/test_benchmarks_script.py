@@ -29,6 +29,8 @@ KEYS = {
     "expert",
     "memory",
     "physics",
+    "peak",
+    "cold_start",
     "seconds",
     "table",
 }
@@ -86,7 +88,7 @@ def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
     assert "ratio" not in res["pz"]
     assert "ratio_core" not in res["batched"]
     assert res["table"].count("skipped, not installed") == 4  # rows 1, 2a, 2b, 2c
-    assert res["table"].count("| n/a |") == 4
+    assert res["table"].count("| n/a |") == 5  # and row 7, cold start, skipped in --quick
     assert res["machine"]["versions"]["vmas"] is None
 
 
@@ -117,3 +119,22 @@ def test_an_mpe2_without_simple_spread_v3_is_reported(tmp_path: Path, monkeypatc
         monkeypatch.delitem(sys.modules, name)
     why = mod.select_peers("mpe")["mpe"]
     assert why is not None and "simple_spread_v3" in why and "[bench]" in why
+
+
+def test_avx2_target_runs_itself_again_for_that_cpu(tmp_path: Path) -> None:
+    """--target avx2: the kernels (and torch's) are built for Haswell on any host."""
+    _needs("stable_baselines3", "matplotlib")
+    res = _run(tmp_path, "--peers", "none", "--target", "avx2")
+    target = res["machine"]["target"]
+    assert target["name"] == "avx2" and target["numba_cpu"] == "haswell"
+    assert target["vector_bits"] == 256
+    assert res["peak"]["flops_per_s"] > 0
+
+
+def test_cold_start_reads_the_fresh_process(monkeypatch) -> None:
+    """The cold-start row's plumbing: times and notice lines from the subprocess."""
+    mod = _load_script()
+    script = "import sys; print('x'); print(0.5, 12.5); print('quadformation: c', file=sys.stderr)"
+    monkeypatch.setattr(mod, "_COLD_START", script)
+    out = mod.bench_cold_start({})
+    assert out == {"import_s": 0.5, "first_step_s": 12.5, "notice": ["quadformation: c"]}
