@@ -1,11 +1,11 @@
 site_name: quadformation
 site_description: Multi-agent quadrotor formation flight for reinforcement learning
-repo_url: https://example.invalid/quadformation
 strict: true
 theme:
   name: material
 nav:
   - Home: index.md
+  - Install: install.md
   - Environment (formation_v0): env.md
   - Scenarios: scenarios.md
   - Reproduction of the paper: reproduction.md
@@ -22,6 +22,9 @@ plugins:
           paths: [src]
           options:
             docstring_style: google
+            # Sphinx roles (:func:`x`) in the docstrings become plain code.
+            extensions:
+              - docs/hooks.py:SphinxRoles
             show_source: false
             show_root_heading: true
             heading_level: 3
