@@ -34,7 +34,8 @@ Sections (numbers as in issue 5):
 ``--target avx2`` (or ``QF_BENCH_TARGET=avx2``) measures an AVX2 machine on any
 x86-64 host: the script runs itself again with numba compiling for Haswell (AVX2 +
 FMA, ``quadformation._compile.AVX2_TARGET``) and torch's kernels, VMAS's, limited to
-AVX2 (``ATEN_CPU_CAPABILITY=avx2``), so both contenders are built for the same CPU.
+AVX2 (``ATEN_CPU_CAPABILITY=avx2``; numpy's AVX-512 loops off too), so both
+contenders are built for the same CPU.
 ``host`` (default) compiles for the machine's own CPU. The JSON records the target.
 """
 
@@ -156,8 +157,16 @@ def target_info() -> dict[str, object]:
     return info
 
 
-# The environment of an AVX2 run (--target avx2): numba's and torch's.
+# The environment of an AVX2 run (--target avx2): numba's, torch's and, on an AVX-512
+# host, numpy's (its own loops dispatch on the CPU at run time too).
 AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "QF_BENCH_TARGET": "avx2"}
+NUMPY_AVX512 = "X86_V4 AVX512_ICL AVX512_SPR"  # numpy 2: its AVX-512 dispatch targets
+
+
+def _numpy_has_avx512() -> bool:
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    return bool(__cpu_features__.get("AVX512F"))
 
 
 def _as_target(target: str, argv: list[str]) -> None:
@@ -167,6 +176,8 @@ def _as_target(target: str, argv: list[str]) -> None:
     if target == "host":
         return
     wanted = {**AVX2_TARGET, **AVX2_ENV}
+    if _numpy_has_avx512():
+        wanted["NPY_DISABLE_CPU_FEATURES"] = NUMPY_AVX512
     if all(os.environ.get(k) == v for k, v in wanted.items()):
         return
     env = {**os.environ, **wanted}
@@ -519,17 +530,23 @@ def bench_physics(cfg: dict) -> dict:
     return out
 
 
-def _fma_chains(seeds, a, b, iters, out):  # pragma: no cover - compiled
-    """``iters`` rounds of x = x·a + b on 64 independent values per thread: LLVM packs
-    them into the target's widest vectors, enough chains in flight to hide the FMA's
-    latency. 2·64·iters flops per thread."""
+# FMAs per element of the peak loop: a dependent chain, fully unrolled; independent
+# elements (the vectorised loop's iterations) keep the FMA units busy. Of 4, 8 and
+# 16, 8 read highest on this project's machine, for both targets.
+CHAIN = 8
+
+
+def _fma_chains(x, y, a, b, rounds):  # pragma: no cover - compiled
+    """``rounds`` passes of CHAIN dependent FMAs (v = v·a + b) over every element of
+    each thread's row of ``x``, into ``y``: 2·CHAIN·rounds·x.size flops."""
     prefer_wide_vectors()
-    for c in prange(seeds.shape[0]):
-        x = seeds[c].copy()
-        for _ in range(iters):
-            for j in range(64):
-                x[j] = x[j] * a + b
-        out[c] = x.sum()
+    for c in prange(x.shape[0]):
+        for _ in range(rounds):
+            for i in range(x.shape[1]):
+                v = x[c, i]
+                for _k in range(CHAIN):
+                    v = v * a + b
+                y[c, i] = v
 
 
 def bench_peak(cfg: dict) -> dict:
@@ -538,12 +555,12 @@ def bench_peak(cfg: dict) -> dict:
 
     kernel = njit(parallel=True, fastmath={"contract"})(_fma_chains)
     threads = numba.get_num_threads()
-    seeds = np.random.default_rng(0).uniform(0.5, 1.0, (threads, 64))
-    out = np.empty(threads)
-    iters = cfg["peak_iters"]
-    kernel(seeds, 0.999, 1e-3, 10, out)  # compile
-    t = compare({"p": lambda: kernel(seeds, 0.999, 1e-3, iters, out)}, cfg["repeats"], 0.2)["p"]
-    return {"threads": threads, "flops_per_s": 2 * 64 * iters * threads / t}
+    x = np.random.default_rng(0).uniform(0.5, 1.0, (threads, 1024))
+    y = np.empty_like(x)
+    rounds = cfg["peak_rounds"]
+    kernel(x, y, 0.999, 1e-3, 1)  # compile
+    t = compare({"p": lambda: kernel(x, y, 0.999, 1e-3, rounds)}, cfg["repeats"], 0.2)["p"]
+    return {"threads": threads, "flops_per_s": 2 * CHAIN * rounds * x.size / t}
 
 
 _COLD_START = """
@@ -747,7 +764,7 @@ CONFIGS = {
         "batches": (1, 4, 16, 64, 256, 1024, 4096),
         "expert_rows": 12288,
         "physics_batches": (1, 10000),
-        "peak_iters": 200_000,
+        "peak_rounds": 2_000,
     },
     "quick": {
         "repeats": 2,
@@ -758,7 +775,7 @@ CONFIGS = {
         "batches": (1, 16, 128),
         "expert_rows": 384,
         "physics_batches": (1, 256),
-        "peak_iters": 2_000,
+        "peak_rounds": 20,
     },
 }
 
