@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -473,10 +474,72 @@ def _names(values: Any) -> str:
     return ", ".join(f'`"{v}"`' for v in values)
 
 
+# The committed speed runs, one per compile target (benchmarks/run.py --out ...).
+BENCH_RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def bench_targets_table(paths: list[Path] | None = None) -> str:
+    """Goal 2 and the target rows of each committed run of ``benchmarks/run.py``,
+    one column per run, read from its JSON."""
+    paths = sorted(BENCH_RESULTS.glob("bench_*.json")) if paths is None else paths
+    runs = [json.loads(p.read_text(encoding="utf-8")) for p in paths]
+    if not runs:
+        raise FileNotFoundError(f"no bench_*.json in {BENCH_RESULTS}")
+
+    def col(r: dict[str, Any]) -> str:
+        t = r["machine"]["target"]
+        return f"{t['name']}: numba {t['numba_cpu']}, {t['vector_bits']}-bit"
+
+    def ratio(r: dict[str, Any], key: str) -> str:
+        value = r["batched"].get(f"ratio_{key}")
+        return "n/a" if value is None else f"{value:.2f}×{'' if value >= 2 else ' (**< 2×**)'}"
+
+    def load(r: dict[str, Any]) -> str:
+        start, end = r["machine"]["load_average_at_start"], r["machine"]["load_average_at_end"]
+        return f"{start[0]:.2f} / {end[0]:.2f}"
+
+    physics = [max(r["physics"], key=int) for r in runs]
+    rows = {
+        "run (UTC), `--out` file": [
+            f"{r['machine']['date']}, `{p.name}`" for r, p in zip(runs, paths, strict=True)
+        ],
+        "torch's CPU kernels (VMAS)": [
+            str(r["machine"]["target"]["torch_cpu_capability"]) for r in runs
+        ],
+        "2a FormationCore.step ÷ VMAS drone": [ratio(r, "core") for r in runs],
+        "2b SB3 VecEnv ÷ VMAS drone": [ratio(r, "sb3") for r in runs],
+        "2c Gymnasium VectorEnv ÷ VMAS drone": [ratio(r, "gym") for r in runs],
+        "VMAS drone agent-steps/s (B = 4096 × 3)": [
+            f"{r['batched'].get('vmas_agent_steps_per_s', float('nan')):,.0f}" for r in runs
+        ],
+        "6 world.step agent-substeps/s, largest batch": [
+            f"{r['physics'][b]['agent_substeps_per_s']:,.0f} (B = {int(b):,})"
+            for r, b in zip(runs, physics, strict=True)
+        ],
+        "6 float64 peak of the target, Gflop/s": [
+            f"{r['peak']['flops_per_s'] / 1e9:.0f}" for r in runs
+        ],
+        "6 kernel's cost per agent-substep, in flops of that peak": [
+            f"{r['peak']['flops_per_s'] / r['physics'][b]['agent_substeps_per_s']:,.0f}"
+            for r, b in zip(runs, physics, strict=True)
+        ],
+        "7 cold start: first ParallelEnv step, empty cache, s (goal ≤ 15)": [
+            "n/a" if r["cold_start"] is None else f"{r['cold_start']['first_step_s']:.1f}"
+            for r in runs
+        ],
+        "load average, 1 min, at start / end": [load(r) for r in runs],
+    }
+    lines = ["| | " + " | ".join(col(r) for r in runs) + " |"]
+    lines.append("|---" * (len(runs) + 1) + "|")
+    lines += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows.items()]
+    return "\n".join(lines)
+
+
 _LIVE = {
     "<!-- live:env-spaces -->": _env_spaces,
     "<!-- live:scenarios -->": _scenarios,
     "<!-- live:scenario-schema -->": _scenario_schema,
+    "<!-- live:bench-targets -->": bench_targets_table,
 }
 
 
