@@ -82,3 +82,41 @@ def test_a_learned_row_matches_the_committed_results_at_its_tolerance() -> None:
         _close(got[key]["mean"], want[key]["mean"], LEARNED_RTOL, key)
     for key in ("converged_fraction", "crashed", "diverged"):
         assert got[key]["mean"] == want[key]["mean"], key
+
+
+def _sig(x: float, digits: int = 3) -> str:
+    return f"{x:.{digits}g}"
+
+
+def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
+    """The README quotes numbers; each is the committed result files' (not pasted)."""
+    readme = (RESULTS.parents[1] / "README.md").read_text(encoding="utf-8")
+    rows = json.loads((RESULTS / "reproduction_metrics.json").read_text("utf-8"))["rows"]
+
+    def row(gains: str, plant: str) -> dict[str, Any]:
+        (r,) = [
+            r
+            for r in rows
+            if (r["gains"], r["plant"], r["control_period"]) == (gains, plant, 0.01)
+            and r["derivative"] in ("none", "n/a")
+        ]
+        return r
+
+    failed, ideal = row("paper", "coupled"), row("paper", "ideal")
+    default = row("default", "coupled")
+    assert failed["crashed"] == "out_of_bounds"
+    assert f"the 100 m bound at {failed['duration']:.2f} s" in readme
+    assert f"{ideal['convergence_time_5cm']:.2f} s, steady RMS formation error " in readme
+    assert f"error {_sig(ideal['formation_error_rms_final'])} m" in readme
+    assert (
+        f"T*5cm {default['convergence_time_5cm']:.2f} s, T*1cm "
+        f"{default['convergence_time_1cm']:.2f} s" in readme
+    )
+    assert f"E_f {_sig(default['formation_error_rms_final'])} m" in readme
+    assert f"E_c {_sig(default['centroid_error_rms_final'])} m" in readme
+    cold = {
+        p.stem: json.loads(p.read_text("utf-8"))["cold_start"]["first_step_s"]
+        for p in RESULTS.glob("bench_*.json")
+    }
+    assert f"took {cold['bench_avx512']:.1f} s on two quiet cores (AVX-512)" in readme
+    assert f"and {cold['bench_avx2']:.1f} s\ncompiled for AVX2" in readme
