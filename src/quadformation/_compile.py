@@ -8,19 +8,24 @@ written with ``prange`` runs threaded in a ``parallel=True`` build and as a plai
 loop in a serial one: :func:`serial_and_threaded` makes both from one function,
 for work that is worth threads only on large batches. :func:`prefer_wide_vectors`
 lets LLVM vectorise a function's loops with 512-bit registers where the CPU has them.
+The package's cache entries are keyed on a hash of all its compiled sources
+(:data:`SOURCES_HASH`), and the first compile of a large kernel says so on stderr.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import logging
 import sys
 import types
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 from numba import njit
 from numba import types as nbtypes
+from numba.core import caching as numba_caching
 from numba.core import event as numba_event
 from numba.extending import intrinsic
 
@@ -45,6 +50,76 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
         njit(cache=True, **options)(specialised(fn, f"{fn.__name__}_serial")),
         njit(cache=True, parallel=True, **options)(specialised(fn, f"{fn.__name__}_parallel")),
     )
+
+
+# -- the numba cache, keyed on every compiled source file ----------------------------------
+# numba's cache marks an entry fresh by the stamp (mtime and size) of the file that
+# defines the cached function, not of the files of the helpers inlined into it: after
+# an edit to _vmath, dynamics, control.laws or disturbances, the step kernel (in
+# world.py) and the expert kept loading their old machine code. The package's own
+# functions therefore get numba's usual locator (NUMBA_CACHE_DIR, __pycache__ beside
+# the module, or the user-wide directory) with one stamp for all of them: a hash of
+# every module of the package that defines compiled code. Any edit to any of them
+# recompiles every kernel once, so a kernel never runs stale helper code.
+
+_PACKAGE = Path(__file__).resolve().parent
+_COMPILED_MARKERS = ("njit", "inlined", "calls_helpers", "serial_and_threaded", "intrinsic")
+
+
+def compiled_sources() -> list[Path]:
+    """The package's modules that define numba-compiled code (sorted)."""
+    out = []
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if any(marker in text for marker in _COMPILED_MARKERS):
+            out.append(path)
+    return out
+
+
+def _sources_hash() -> str:
+    digest = hashlib.sha256()
+    for path in compiled_sources():
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+SOURCES_HASH = _sources_hash()
+
+
+class _PackageSourcesLocator(numba_caching._CacheLocator):
+    """numba's own cache locator for a function of this package, with
+    :data:`SOURCES_HASH` as the freshness stamp of its cache entries."""
+
+    def __init__(self, inner: numba_caching._CacheLocator) -> None:
+        self._inner = inner
+
+    def ensure_cache_path(self) -> None:
+        self._inner.ensure_cache_path()
+
+    def get_cache_path(self) -> str:
+        return self._inner.get_cache_path()
+
+    def get_source_stamp(self) -> tuple[str, str]:
+        return ("quadformation compiled sources", SOURCES_HASH)
+
+    def get_disambiguator(self) -> str:
+        return self._inner.get_disambiguator()
+
+    @classmethod
+    def from_function(cls, py_func: Any, py_file: str) -> _PackageSourcesLocator | None:
+        if not (getattr(py_func, "__module__", "") or "").startswith("quadformation"):
+            return None
+        for other in numba_caching.CacheImpl._locator_classes:
+            if other is not cls:
+                inner = other.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner)
+        return None
+
+
+if _PackageSourcesLocator not in numba_caching.CacheImpl._locator_classes:
+    numba_caching.CacheImpl._locator_classes.insert(0, _PackageSourcesLocator)
 
 
 # How every scalar helper of the physics kernel is compiled (in _vmath, dynamics,
