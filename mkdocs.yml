@@ -7,6 +7,7 @@ nav:
   - Home: index.md
   - Install: install.md
   - Environment (formation_v0): env.md
+  - TorchRL (batched env): torchrl.md
   - Scenarios: scenarios.md
   - Reproduction of the paper: reproduction.md
   - Policy benchmark: benchmark.md

@@ -44,6 +44,25 @@ def make_sb3_vec_env(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: A
     return FormationSB3VecEnv(make_vec_core(scenario, num_envs, **env_kwargs))
 
 
+def make_torchrl_env(
+    scenario: Any = "paper", num_envs: int = 1, device: Any = "cpu", **env_kwargs: Any
+) -> Any:
+    """A native batched TorchRL env (``EnvBase``, batch size ``[num_envs]``, group "agents").
+
+    Needs torchrl (``pip install torchrl``). Keyword arguments are those of
+    ``formation_v0.parallel_env``; see ``docs/torchrl.md`` for the keys and shapes.
+    """
+    try:
+        from .envs.torchrl import make_torchrl_env as _make
+    except ImportError as exc:
+        if exc.name not in ("torch", "torchrl", "tensordict"):
+            raise
+        raise ImportError(
+            f"make_torchrl_env needs torchrl ({exc.name} is not importable): pip install torchrl"
+        ) from exc
+    return _make(scenario, num_envs, device, **env_kwargs)
+
+
 register_envs()
 
 __all__ = [
@@ -58,6 +77,7 @@ __all__ = [
     "load_scenario",
     "make_policy",
     "make_sb3_vec_env",
+    "make_torchrl_env",
     "make_vec_core",
     "simulate",
 ]

@@ -1,0 +1,267 @@
+"""A native batched TorchRL env over :class:`~quadformation.envs.core.FormationCore`.
+
+``quadformation.make_torchrl_env(scenario, num_envs=B)`` gives an ``EnvBase`` of
+batch size ``[B]`` with the n agents in one group, ``"agents"`` (TorchRL's
+multi-agent layout: per-agent entries carry the agent dimension after the
+batch, env-level entries do not):
+
+* ``("agents", "observation")`` (B, n, obs_dim) float32, bounded ±1e9 as the
+  PettingZoo observation Box; ``("agents", "action")`` (B, n, A) float32 in
+  [-1, 1]; ``("agents", "reward")`` (B, n, 1) float32 (the core's rewards,
+  team or local);
+* ``done`` / ``terminated`` / ``truncated`` (B, 1) bool, and the same per agent
+  under ``"agents"`` (B, n, 1): every agent of an env ends with its env;
+* ``"state"`` (B, 12n + 6) float32: the core's ``global_state()`` (the
+  PettingZoo ``state()``), for centralised critics;
+* ``("agents", "info", key)`` (B, n), on every step and at reset:
+  ``crash_code`` int64 (:class:`~quadformation.codes.CrashCode`, the env's),
+  ``formation_error`` and ``centroid_error`` float32 (m, the env's, capped on a
+  crash step), ``saturated`` bool (the agent's).
+
+An env that ends stays as it is until it is reset: TorchRL's rollouts and
+collectors reset the done envs by calling ``reset`` with a ``"_reset"`` mask,
+which resets only those envs (their generators go on from where their episode
+ended, as the vector envs' auto-reset). ``set_seed(s)`` gives env k the stream
+``s + k``, as ``FormationCore.reset(seed=s)``.
+
+The step moves whole batches: the action tensor is read as a numpy array
+without a copy (CPU), the core's arrays become tensors through
+``torch.from_numpy``; nothing loops over envs in Python. On another device the
+outputs are moved there at the end and the actions brought to the CPU.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..codes import CRASH_REASONS
+from ..world import team_errors
+from .core import FormationCore, build_core, reject_unknown_kwargs
+from .formation import OBS_BOUND
+
+GROUP = "agents"
+DONE_KEYS = ("done", "terminated", "truncated")
+
+
+class FormationTorchRLEnv(EnvBase):
+    """B formation envs × n agents as one TorchRL env (see the module docstring)."""
+
+    def __init__(self, core: FormationCore, device: Any = "cpu") -> None:
+        super().__init__(device=device, batch_size=torch.Size([core.batch]))
+        self.core = core
+        self.n_agents = core.n_agents
+        self.agent_names = list(core.scenario.agents)
+        self.group_map = {GROUP: self.agent_names}
+        self._on_cpu = self.device is None or self.device.type == "cpu"
+        self._make_specs()
+        # The last step's per-env outputs: a partial reset returns them for the
+        # envs it leaves alone (only its reset rows are new).
+        self._last: dict[str, np.ndarray] | None = None
+
+    # -- specs -------------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        core, dev = self.core, self.device
+        B, n = core.batch, self.n_agents
+        d, a = core.layout.size, core.actions.dim
+        bound = float(OBS_BOUND)
+
+        def flags(*shape: int) -> Categorical:
+            return Categorical(n=2, shape=shape, dtype=torch.bool, device=dev)
+
+        def box(limit: float, *shape: int) -> Bounded:
+            return Bounded(low=-limit, high=limit, shape=shape, dtype=torch.float32, device=dev)
+
+        info = Composite(
+            crash_code=Categorical(
+                n=len(CRASH_REASONS), shape=(B, n), dtype=torch.int64, device=dev
+            ),
+            formation_error=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
+            centroid_error=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
+            saturated=flags(B, n),
+            shape=(B, n),
+            device=dev,
+        )
+        self.observation_spec = Composite(
+            {
+                GROUP: Composite(
+                    observation=box(bound, B, n, d),
+                    info=info,
+                    shape=(B, n),
+                    device=dev,
+                ),
+                "state": box(bound, B, 12 * n + 6),
+            },
+            shape=(B,),
+            device=dev,
+        )
+        self.action_spec = Composite(
+            {
+                GROUP: Composite(
+                    action=box(1.0, B, n, a),
+                    shape=(B, n),
+                    device=dev,
+                )
+            },
+            shape=(B,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            {
+                GROUP: Composite(
+                    reward=Unbounded(shape=(B, n, 1), dtype=torch.float32, device=dev),
+                    shape=(B, n),
+                    device=dev,
+                )
+            },
+            shape=(B,),
+            device=dev,
+        )
+        self.done_spec = Composite(
+            {
+                **{key: flags(B, 1) for key in DONE_KEYS},
+                GROUP: Composite(
+                    {key: flags(B, n, 1) for key in DONE_KEYS}, shape=(B, n), device=dev
+                ),
+            },
+            shape=(B,),
+            device=dev,
+        )
+
+    # -- seeding -----------------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        """Env k's generator gets ``seed + k`` (fresh entropy for None); the next reset
+        draws from them."""
+        self.core.seed(seed)
+
+    # -- reset -------------------------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        core = self.core
+        B = core.batch
+        rows = self._rows_to_reset(tensordict)
+        if rows is None or self._last is None or core.state is None:
+            obs = core.reset()
+            s = core.state
+            assert s is not None
+            e_f, e_c = team_errors(s, core.scenario)
+            last = {
+                "obs": obs,
+                "terminated": np.zeros(B, dtype=bool),
+                "truncated": np.zeros(B, dtype=bool),
+                "crash_code": np.zeros(B, dtype=np.int64),
+                "formation_error": e_f,
+                "centroid_error": e_c,
+                "saturated": np.zeros((B, self.n_agents), dtype=bool),
+            }
+        else:
+            # Fresh arrays: the tensors handed out after the last step share
+            # memory with the old ones and must not change.
+            last = {key: value.copy() for key, value in self._last.items()}
+            if rows.size:
+                core.reset_rows(rows)
+                s = core.state
+                assert s is not None
+                last["obs"][rows] = core.observe(rows)
+                e_f, e_c = team_errors(s, core.scenario)
+                last["formation_error"][rows] = e_f[rows]
+                last["centroid_error"][rows] = e_c[rows]
+                for key in ("terminated", "truncated", "crash_code", "saturated"):
+                    last[key][rows] = 0
+        self._last = last
+        return self._pack(last)
+
+    def _rows_to_reset(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
+        """The envs a ``"_reset"`` mask (env-level (B, 1) or per agent (B, n, 1)) names;
+        None for a full reset (no mask)."""
+        if tensordict is None:
+            return None
+        B = self.core.batch
+        masks = [tensordict.get(key, None) for key in ("_reset", (GROUP, "_reset"))]
+        masks = [m for m in masks if m is not None]
+        if not masks:
+            return None
+        hit = torch.zeros(B, dtype=torch.bool, device=masks[0].device)
+        for m in masks:
+            hit |= m.reshape(B, -1).any(dim=-1)
+        return np.flatnonzero(hit.cpu().numpy())
+
+    # -- step --------------------------------------------------------------------------------
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get((GROUP, "action"))
+        if action.device.type != "cpu":
+            action = action.cpu()
+        obs, rewards, terminated, truncated, info = self.core.step(action.detach().numpy())
+        last = {
+            "obs": obs,
+            "terminated": terminated,
+            "truncated": truncated,
+            "crash_code": info["crash_code"],
+            "formation_error": info["formation_error"],
+            "centroid_error": info["centroid_error"],
+            "saturated": info["saturated"],
+        }
+        self._last = last
+        return self._pack(last, rewards)
+
+    # -- numpy -> tensordict -----------------------------------------------------------------
+    def _pack(self, last: dict[str, np.ndarray], rewards: np.ndarray | None = None) -> TensorDict:
+        """The step's (or reset's) tensordict from the core's arrays, on the env's device."""
+        B, n = self.core.batch, self.n_agents
+        as_tensor = torch.from_numpy
+        term = as_tensor(last["terminated"]).reshape(B, 1)
+        trunc = as_tensor(last["truncated"]).reshape(B, 1)
+        done = term | trunc
+        per_agent = (B, n, 1)
+        agents = {
+            "observation": as_tensor(last["obs"]),
+            "done": done.unsqueeze(1).expand(per_agent).clone(),
+            "terminated": term.unsqueeze(1).expand(per_agent).clone(),
+            "truncated": trunc.unsqueeze(1).expand(per_agent).clone(),
+            "info": TensorDict(
+                {
+                    "crash_code": as_tensor(np.repeat(last["crash_code"][:, None], n, axis=1)),
+                    "formation_error": as_tensor(
+                        np.repeat(last["formation_error"].astype(np.float32)[:, None], n, axis=1)
+                    ),
+                    "centroid_error": as_tensor(
+                        np.repeat(last["centroid_error"].astype(np.float32)[:, None], n, axis=1)
+                    ),
+                    "saturated": as_tensor(np.array(last["saturated"], dtype=bool)),
+                },
+                batch_size=(B, n),
+            ),
+        }
+        if rewards is not None:
+            agents["reward"] = as_tensor(rewards.astype(np.float32)).reshape(per_agent)
+        out = TensorDict(
+            {
+                GROUP: TensorDict(agents, batch_size=(B, n)),
+                "state": as_tensor(self.core.global_state()),
+                "done": done,
+                "terminated": term.clone(),
+                "truncated": trunc.clone(),
+            },
+            batch_size=(B,),
+        )
+        return out if self._on_cpu else out.to(self.device)
+
+
+def make_torchrl_env(
+    scenario: Any = "paper", num_envs: int = 1, device: Any = "cpu", **env_kwargs: Any
+) -> FormationTorchRLEnv:
+    """A native batched TorchRL env of ``num_envs`` formation envs (see the module docstring).
+
+    Keyword arguments are those of ``formation_v0.parallel_env`` (action_mode,
+    reward weights, max_cycles, scenario sections…); an unknown one raises
+    Python's ``TypeError: make_torchrl_env() got an unexpected keyword argument``.
+    """
+    reject_unknown_kwargs("make_torchrl_env", env_kwargs)
+    return FormationTorchRLEnv(build_core(scenario, num_envs, **env_kwargs), device=device)
+
+
+__all__ = ["FormationTorchRLEnv", "make_torchrl_env"]
