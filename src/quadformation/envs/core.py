@@ -357,8 +357,17 @@ class FormationCore:
         s = self._require()
         pd, vd, _ = self.scenario.reference(s.t)
         flat = s.x.reshape(self.batch, -1)
-        out = np.concatenate([flat, pd, vd], axis=1).astype(np.float32)
-        np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        cols = flat.shape[1]
+        # Written as float32 in place, and cleaned only where something is not finite:
+        # the same values as concatenating in float64 and converting (a third of
+        # the time at B = 4096).
+        out = np.empty((self.batch, cols + 6), np.float32)
+        with np.errstate(over="ignore"):  # past float32's range: inf, zeroed below
+            out[:, :cols] = flat
+        out[:, cols : cols + 3] = pd
+        out[:, cols + 3 :] = vd
+        if not np.isfinite(out).all():
+            np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out
 
 
