@@ -179,15 +179,7 @@ class FormationVectorEnv(VectorEnv):
             # episode ended, so the stepped-and-discarded period draws nothing.
             for r, state in zip(pending, saved, strict=True):
                 core.rngs[r].bit_generator.state = state
-            core.reset_rows(pending)
-            flat[pending] = core.observe(pending).reshape(len(pending), -1)
-            s = core.state
-            assert s is not None
-            fresh_f, fresh_c = team_errors(s, core.scenario)
-            e_f, e_c = e_f.copy(), e_c.copy()
-            e_f[pending], e_c[pending] = fresh_f[pending], fresh_c[pending]
-            code, saturated = code.copy(), saturated.copy()
-            code[pending], saturated[pending] = 0, False
+            e_f, e_c, code, saturated = self._reset_rows(pending, flat, e_f, e_c, code, saturated)
             reward[pending] = 0.0
             term, trunc = term.copy(), trunc.copy()
             term[pending], trunc[pending] = False, False
@@ -207,6 +199,24 @@ class FormationVectorEnv(VectorEnv):
         for key in [k for k in final_info if not k.startswith("_")]:
             final_info[key][~done] = 0  # as SyncVectorEnv leaves the envs without one
             final_info[f"_{key}"] = done.copy()
+        e_f, e_c, code, saturated = self._reset_rows(rows, flat, e_f, e_c, code, saturated)
+        infos = self._infos(e_f, e_c, code, saturated)
+        infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
+        infos["final_info"], infos["_final_info"] = final_info, done.copy()
+        return flat, reward, term, trunc, infos
+
+    def _reset_rows(
+        self,
+        rows: np.ndarray,
+        flat: np.ndarray,
+        e_f: np.ndarray,
+        e_c: np.ndarray,
+        code: np.ndarray,
+        saturated: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Reset the envs ``rows``: their observations into ``flat`` in place, and the
+        step's info arrays with those envs' entries as at a reset (copies)."""
+        core = self.core
         core.reset_rows(rows)
         flat[rows] = core.observe(rows).reshape(len(rows), -1)
         s = core.state
@@ -216,10 +226,7 @@ class FormationVectorEnv(VectorEnv):
         e_f[rows], e_c[rows] = fresh_f[rows], fresh_c[rows]
         code, saturated = code.copy(), saturated.copy()
         code[rows], saturated[rows] = 0, False
-        infos = self._infos(e_f, e_c, code, saturated)
-        infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
-        infos["final_info"], infos["_final_info"] = final_info, done.copy()
-        return flat, reward, term, trunc, infos
+        return e_f, e_c, code, saturated
 
 
 _VECTOR_ARGUMENTS = CORE_ARGUMENTS | {"scenario"}
