@@ -74,3 +74,12 @@ def test_quadformation_compile_reaches_every_copy_of_the_step_kernel() -> None:
         mode = world_mode(kwargs["action_mode"], kwargs["inner_loop"])
         reached.add(world._variant(mode, sc.gains.attitude_array()))
     assert reached == set(world._VARIANTS)
+
+
+def test_under_a_progress_bar_the_notice_goes_through_its_writer(monkeypatch, capsys) -> None:
+    monkeypatch.setattr(_compile._WATCH, "noticed", False)
+    written: list[str] = []
+    with _compile.while_compiling(lambda started: None, written.append):
+        njit(_project_function("_kernel_acceleration_parallel"))(1.0)
+    assert len(written) == 1 and "threaded, for 64 envs or more" in written[0]
+    assert capsys.readouterr().err == ""  # not drawn over the bar

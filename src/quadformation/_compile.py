@@ -241,6 +241,16 @@ class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
     def stream(self, value: Any) -> None:
         pass
 
+    def emit(self, record: logging.LogRecord) -> None:
+        if _WRITERS:  # a progress bar is on the terminal: let it print the line
+            _WRITERS[-1](self.format(record))
+        else:
+            super().emit(record)
+
+
+# Writers that print a notice above a progress bar (tqdm.write), innermost last.
+_WRITERS: list[Callable[[str], None]] = []
+
 
 COMPILE_LOG = logging.getLogger("quadformation.compile")
 if not COMPILE_LOG.handlers:
@@ -318,11 +328,19 @@ numba_event.register("numba:compile", _WATCH)
 
 
 @contextlib.contextmanager
-def while_compiling(hook: Callable[[bool], None]) -> Iterator[None]:
+def while_compiling(
+    hook: Callable[[bool], None], write: Callable[[str], None] | None = None
+) -> Iterator[None]:
     """Call ``hook(True)`` when a compile of a project kernel starts and ``hook(False)``
-    when it ends, inside the block (for progress bars: "compiling")."""
+    when it ends, inside the block (for progress bars: "compiling"); the compile
+    notice goes through ``write`` there, if given (a bar's ``write``, so that the
+    line is not drawn over the bar)."""
     _WATCH.hooks.append(hook)
+    if write is not None:
+        _WRITERS.append(write)
     try:
         yield
     finally:
         _WATCH.hooks.remove(hook)
+        if write is not None:
+            _WRITERS.remove(write)

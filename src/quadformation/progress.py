@@ -7,6 +7,7 @@ wait on the compiler: a kernel's first compile on a machine holds a bar still fo
 from __future__ import annotations
 
 import contextlib
+import sys
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -43,7 +44,10 @@ def showing_compiles(progress: Any) -> Iterator[None]:
         elif kept:
             progress.set_postfix_str(kept.pop(), refresh=True)
 
-    with while_compiling(hook):
+    def write(line: str) -> None:  # above the bar, on stderr as without one
+        progress.write(line, file=sys.stderr)
+
+    with while_compiling(hook, write):
         yield
 
 
