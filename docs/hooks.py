@@ -348,15 +348,7 @@ def _scenario_schema() -> str:
     out += ["", "### `[time]`", ""]
     out += _dataclass_table(scn.TimeConfig, "time", {"integrators": _names(INTEGRATORS)})
 
-    builders = {
-        "paper": topology.paper,
-        "chain": topology.chain,
-        "ring": topology.ring,
-        "star": topology.star,
-        "complete": topology.complete,
-        "random": topology.random_connected,
-        "edges": topology.from_edges,
-    }
+    builders = topology.BUILDERS
     _check_documented(set(builders) | {"adjacency"}, set(_TOPOLOGY_NOTES), "[topology]")
     out += ["", "### `[topology]`", ""]
     out += [

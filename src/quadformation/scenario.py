@@ -307,16 +307,7 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
     )
     kind = d.get("kind", "chain")
     args = {k: v for k, v in d.items() if k != "kind"}
-    builders = {
-        "paper": topology.paper,
-        "chain": topology.chain,
-        "ring": topology.ring,
-        "star": topology.star,
-        "complete": topology.complete,
-        "random": topology.random_connected,
-        "edges": topology.from_edges,
-        "adjacency": None,
-    }
+    builders = {**topology.BUILDERS, "adjacency": None}
     V.check_choice(kind, "topology.kind", sorted(builders))
     try:
         if kind == "paper":

@@ -44,6 +44,7 @@ from . import _validate as V
 from ._validate import MAX_WEIGHT
 
 __all__ = [
+    "BUILDERS",
     "Topology",
     "chain",
     "complete",
@@ -698,3 +699,17 @@ def from_adjacency(
     dst, src = np.nonzero(a)
     directed = not np.array_equal(a, a.T)
     return _build(n, src, dst, a[dst, src], bb.astype(np.float64), directed=directed, name=name)
+
+
+# The builders of the scenario files' [topology] kinds, by kind; "adjacency" (an
+# explicit A and b) is the scenario's own, through from_adjacency. A new kind is a
+# builder above plus its line here.
+BUILDERS = {
+    "paper": paper,
+    "chain": chain,
+    "ring": ring,
+    "star": star,
+    "complete": complete,
+    "random": random_connected,
+    "edges": from_edges,
+}
