@@ -18,8 +18,9 @@ the script (small batches, short windows); its numbers are not the goals'.
 Sections (numbers as in issue 5):
  1. one ParallelEnv, n = 3, PettingZoo dict API vs MPE2 ``simple_spread_v3`` (N = 3,
     continuous actions, its ``parallel_env``): env-steps/s.
- 2. B = 4096 × n = 3: agent-steps/s of ``FormationCore.step``, the SB3 VecEnv and the
-    Gymnasium VectorEnv (``gymnasium.make_vec``) vs VMAS ``drone`` (debug scenario, 10
+ 2. B = 4096 × n = 3: agent-steps/s of ``FormationCore.step``, the SB3 VecEnv, the
+    Gymnasium VectorEnv (``gymnasium.make_vec``) and, where torchrl is installed, the
+    native TorchRL env (``make_torchrl_env``, row 2e) vs VMAS ``drone`` (debug scenario, 10
     substeps) on the CPU, timed with 2 and with 1 torch threads; the ratio uses VMAS's
     faster setting.
  3. one env, n = 10, 100, 1000 on a ring: cost per agent-step (core and ParallelEnv).
@@ -336,6 +337,10 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
         "gym": lambda: gym_vec.step(ga),
         "sb3": sb3_step,
     }
+    torchrl_env = make_torchrl(B, n)
+    if torchrl_env is not None:
+        tenv, td = torchrl_env
+        fns["torchrl"] = lambda: tenv.step(td)
     if with_vmas:
         import torch
 
@@ -369,6 +374,9 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
         "gym_step_ms": t["gym"] * 1e3,
         "sb3_step_ms": t["sb3"] * 1e3,
     }
+    if "torchrl" in t:
+        out["torchrl_agent_steps_per_s"] = rows / t["torchrl"]
+        out["torchrl_step_ms"] = t["torchrl"] * 1e3
     if with_vmas:
         torch.set_num_threads(2)
         t["vmas"] = min(t["vmas_2threads"], t["vmas_1thread"])
@@ -383,7 +391,24 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
             ratio_gym=t["vmas"] / t["gym"],
             ratio_sb3=t["vmas"] / t["sb3"],
         )
+        if "torchrl" in t:
+            out["ratio_torchrl"] = t["vmas"] / t["torchrl"]
     return out
+
+
+def make_torchrl(num_envs: int, n_agents: int):
+    """``quadformation.make_torchrl_env`` on paper and a zero-action tensordict, or None
+    where torchrl is not installed (its row then says so)."""
+    try:
+        import torch
+        import torchrl  # noqa: F401
+    except ImportError:
+        return None
+    env = qf.make_torchrl_env("paper", num_envs=num_envs)
+    env.set_seed(0)
+    td = env.reset()
+    td["agents", "action"] = torch.zeros(num_envs, n_agents, 3)
+    return env, td
 
 
 def _threaded() -> bool:
@@ -650,6 +675,19 @@ def table(r: dict) -> str:
             f"| 2d | VMAS {b['vmas_scenario']} agent-steps/s with 2 / 1 torch threads | | "
             f"{_f(b['vmas_2threads_agent_steps_per_s'])} / "
             f"{_f(b['vmas_1thread_agent_steps_per_s'])} | | | |"
+        )
+    lead = f"| 2e | B={b['batch']}×3, agent-steps/s, TorchRL env step (make_torchrl_env) "
+    if "torchrl_agent_steps_per_s" not in b:
+        rows.append(lead + "| skipped, torchrl not installed | | | ≥ 2× | n/a |")
+    elif "ratio_torchrl" in b:
+        ratio = b["ratio_torchrl"]
+        rows.append(
+            lead + f"| {_f(b['torchrl_agent_steps_per_s'])} | VMAS {b['vmas_scenario']}: "
+            f"{_f(b['vmas_agent_steps_per_s'])} | {ratio:.2f}× | ≥ 2× | {ok(ratio >= 2)} |"
+        )
+    else:
+        rows.append(
+            lead + f"| {_f(b['torchrl_agent_steps_per_s'])} | {skip_cells('vmas')}≥ 2× | n/a |"
         )
     for n in ns:
         d = s["n"][str(n)]

@@ -88,7 +88,7 @@ def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
     assert "ratio" not in res["pz"]
     assert "ratio_core" not in res["batched"]
     assert res["table"].count("skipped, not installed") == 4  # rows 1, 2a, 2b, 2c
-    assert res["table"].count("| n/a |") == 5  # and row 7, cold start, skipped in --quick
+    assert res["table"].count("| n/a |") == 6  # and rows 2e (torchrl) and 7 (cold start, --quick)
     assert res["machine"]["versions"]["vmas"] is None
 
 
