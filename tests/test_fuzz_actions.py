@@ -12,6 +12,7 @@ derandomised: the file runs in well under a minute on two cores.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from typing import Any
 
 import gymnasium
@@ -157,20 +158,9 @@ def _snapshot(env: Any) -> dict[str, Any]:
     s = env.core.state
     return {
         "arrays": {
-            name: getattr(s, name).copy()
-            for name in (
-                "x",
-                "t",
-                "ctrl",
-                "params",
-                "u_real",
-                "lumped_position",
-                "lumped_attitude",
-                "applied",
-                "peak",
-                "saturated",
-                "steps",
-            )
+            f.name: getattr(s, f.name).copy()
+            for f in dataclasses.fields(s)
+            if isinstance(getattr(s, f.name), np.ndarray)
         },
         "prev_action": env.core.prev_action.copy(),
         "rngs": [copy.deepcopy(r.bit_generator.state) for r in env.core.rngs],

@@ -26,6 +26,7 @@ from quadformation.envs.formation import OBS_BOUND
 from quadformation.formation_v0 import parallel_env
 from quadformation.scenario import (
     PRESETS,
+    TOPOLOGY_KEYS,
     Actuator,
     SensorNoise,
     Termination,
@@ -50,19 +51,7 @@ def _names(cls: type) -> list[str]:
 
 KEYS: dict[str, list[str]] = {
     "time": _names(TimeConfig),
-    "topology": [
-        "kind",
-        "directed",
-        "leader",
-        "weight",
-        "edge_probability",
-        "seed",
-        "edges",
-        "weights",
-        "adjacency",
-        "leader_weights",
-        "hub",
-    ],
+    "topology": sorted(TOPOLOGY_KEYS),
     "formation": [
         "kind",
         "offsets",

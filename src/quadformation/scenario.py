@@ -286,23 +286,29 @@ def _points(
     return tuple(tuple(float(x) for x in row) for row in arr)  # type: ignore[return-value]
 
 
+# The keys a [topology] table may hold: "kind" and the arguments of its kinds.
+TOPOLOGY_KEYS = frozenset(
+    {
+        "kind",
+        "directed",
+        "leader",
+        "weight",
+        "edge_probability",
+        "seed",
+        "edges",
+        "weights",
+        "adjacency",
+        "leader_weights",
+        "hub",
+    }
+)
+
+
 def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
     where = "topology"
     _check_keys(
         d,
-        {
-            "kind",
-            "directed",
-            "leader",
-            "weight",
-            "edge_probability",
-            "seed",
-            "edges",
-            "weights",
-            "adjacency",
-            "leader_weights",
-            "hub",
-        },
+        set(TOPOLOGY_KEYS),
         where,
     )
     kind = d.get("kind", "chain")
