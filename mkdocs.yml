@@ -8,6 +8,8 @@ nav:
   - Install: install.md
   - Environment (formation_v0): env.md
   - TorchRL (batched env): torchrl.md
+  - Stable-Baselines3 and SuperSuit: sb3.md
+  - Ray (benchmarks on a cluster): ray.md
   - Scenarios: scenarios.md
   - Reproduction of the paper: reproduction.md
   - Policy benchmark: benchmark.md

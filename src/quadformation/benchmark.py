@@ -96,6 +96,7 @@ tqdm, scipy, stable-baselines3 and torch are optional and imported lazily.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import logging
 import math
@@ -106,7 +107,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from . import metrics, world
+from . import backends, metrics, world
 from . import progress as progress_bars
 from .codes import CRASH_REASONS
 from .envs.core import FormationCore
@@ -653,6 +654,46 @@ def _curve_mean(x: np.ndarray) -> np.ndarray:
     return np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0)
 
 
+@dataclass(frozen=True)
+class PairJob:
+    """One (scenario, policy) pair of a benchmark: what a backend runs."""
+
+    scenario: Scenario
+    scenario_label: str
+    policy_label: str
+    policy: Any  # a spec for resolve_policy
+    episodes: int
+    seed: int
+
+
+Curves = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def run_pair(job: PairJob, cache: dict[Path, Any] | None = None) -> tuple[dict[str, Any], Curves]:
+    """The row of one pair, and its mean E_f, E_c curves (t, E_f, E_c).
+
+    ``cache`` holds the SB3 models loaded so far, by path (a benchmark's pairs
+    in one process share it).
+    """
+    sc = job.scenario
+    core = make_core(sc, job.episodes)
+    policy = resolve_policy(job.policy, core, _cache=cache)
+    batch = run_episodes(policy, core, job.seed)
+    row: dict[str, Any] = {
+        "policy": job.policy_label,
+        "scenario": job.scenario_label,
+        "episodes": job.episodes,
+        "seed": job.seed,
+        "n_agents": sc.n_agents,
+        "duration": sc.time.duration,
+    }
+    for key in METRICS:
+        row[key] = summarize(ep[key] for ep in batch.episodes)
+    row["per_episode"] = batch.episodes
+    curves = (batch.t, _curve_mean(batch.formation_error), _curve_mean(batch.centroid_error))
+    return row, curves
+
+
 def run_benchmark(
     policies: Sequence[Any] | Mapping[str, Any],
     scenarios: str | Sequence[str | Path | Scenario],
@@ -663,6 +704,8 @@ def run_benchmark(
     progress: bool = True,
     overrides: Mapping[str, Any] | None = None,
     plots: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Benchmark ``policies`` on ``scenarios``; returns one row per (scenario, policy).
 
@@ -678,6 +721,13 @@ def run_benchmark(
         overrides: scenario sections merged into every scenario, e.g.
             ``{"time": {"duration": 5.0}}``.
         plots: draw the plots into ``out/plots`` (needs matplotlib).
+        backend: where the pairs run (:data:`quadformation.backends.BACKENDS`):
+            ``"local"``, one after another in this process, or ``"ray"``, one
+            Ray task per pair. Each pair is seeded the same way on either, so
+            the rows are the same.
+        address: the Ray cluster to join (``ray.init(address=...)``; ``"auto"``
+            on a node of a running cluster); None starts a local Ray, unless
+            one is already initialised. Only with ``backend="ray"``.
 
     Rows: ``{"policy", "scenario", "episodes", "seed", "n_agents", "duration",
     <metric>: {"mean", "ci95": [lo, hi]} for each of METRICS, "per_episode": [...]}``.
@@ -700,48 +750,39 @@ def run_benchmark(
         raise ValueError(f"policy labels {dup} repeat; pass a mapping label -> policy")
     for _, spec in labelled:
         _check_policy_spec(spec)
+    backends.check(backend, address)
     scs = resolve_scenarios(scenarios)
     over = dict(overrides or {})
 
-    rows: list[dict[str, Any]] = []
-    curves: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    cache: dict[Path, Any] = {}
-    bar = _progress(len(scs) * len(labelled), progress)
+    jobs = []
+    for sc_spec in scs:
+        sc = load_scenario(sc_spec, **over) if over else load_scenario(sc_spec)
+        jobs.extend(
+            PairJob(sc, _scenario_label(sc_spec), label, spec, episodes, seed)
+            for label, spec in labelled
+        )
+
+    bar = _progress(len(jobs), progress)
+
+    def done(job: PairJob) -> None:
+        if bar is not None:
+            bar.set_postfix_str(f"{job.policy_label} @ {job.scenario_label}")
+            bar.update(1)
+        else:
+            log.info("benchmark: %s on %s done", job.policy_label, job.scenario_label)
+
     try:
         with progress_bars.showing_compiles(bar):
-            for sc_spec in scs:
-                sc = load_scenario(sc_spec, **over) if over else load_scenario(sc_spec)
-                sc_label = _scenario_label(sc_spec)
-                for label, spec in labelled:
-                    if bar is not None:
-                        bar.set_postfix_str(f"{label} @ {sc_label}")
-                    else:
-                        log.info("benchmark: %s on %s", label, sc_label)
-                    core = make_core(sc, episodes)
-                    policy = resolve_policy(spec, core, _cache=cache)
-                    batch = run_episodes(policy, core, seed)
-                    row: dict[str, Any] = {
-                        "policy": label,
-                        "scenario": sc_label,
-                        "episodes": episodes,
-                        "seed": seed,
-                        "n_agents": sc.n_agents,
-                        "duration": sc.time.duration,
-                    }
-                    for key in METRICS:
-                        row[key] = summarize(ep[key] for ep in batch.episodes)
-                    row["per_episode"] = batch.episodes
-                    rows.append(row)
-                    curves[(sc_label, label)] = (
-                        batch.t,
-                        _curve_mean(batch.formation_error),
-                        _curve_mean(batch.centroid_error),
-                    )
-                    if bar is not None:
-                        bar.update(1)
+            # Local pairs share one process, so they share the loaded models too.
+            fn = functools.partial(run_pair, cache={}) if backend == "local" else run_pair
+            results = backends.run(fn, jobs, backend=backend, address=address, done=done)
     finally:
         if bar is not None:
             bar.close()
+    rows = [row for row, _ in results]
+    curves = {
+        (j.scenario_label, j.policy_label): c for j, (_, c) in zip(jobs, results, strict=True)
+    }
     if out is not None:
         write_results(rows, out)
         if plots:

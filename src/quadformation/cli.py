@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .backends import BACKENDS
+
 # reST markup that help texts taken from docstrings may carry: roles (:func:`x`),
 # ``literals`` and `interpreted text`.
 _REST_ROLE = re.compile(r":(?:py:)?[a-z]+:`(~?)([^`]*)`")
@@ -84,6 +86,8 @@ def _benchmark(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=args.out,
         progress=not args.no_progress,
+        backend=args.backend,
+        address=args.address,
     )
     print((Path(args.out) / "results.md").read_text())
     return 0
@@ -180,6 +184,19 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
     b.add_argument(
         "--out", default="results/benchmark", help="output directory (default: %(default)s)"
+    )
+    b.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where the (scenario, policy) pairs run: in this process, or one Ray task each "
+        "(needs the ray extra; same results) (default: %(default)s)",
+    )
+    b.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: the cluster to join ('auto' on one of its nodes, or "
+        "host:6379); default: a local Ray",
     )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_benchmark)
