@@ -178,6 +178,37 @@ _DATACLASS_KEYS: dict[str, dict[str, tuple[str, str]]] = {
             "crash when two agents come closer than this, > 0; unset: no collisions",
         ),
     },
+    "comms": {
+        "packet_loss": (
+            "",
+            "probability, in [0, 1], that a neighbour link j → i delivers nothing in a "
+            "control period; the receiver keeps its last message and its age",
+        ),
+        "delay": (
+            "s",
+            "delay of every neighbour link: a number, or `[low, high]` to draw each link's "
+            "delay at reset from the multiples of control_period in that range; whole "
+            "multiples of control_period, at most 1000 periods",
+        ),
+        "leader_loss": ("", "packet_loss for the leader links (agents with b_i > 0)"),
+        "leader_delay": ("s", "delay for the leader links, as `delay`"),
+        "switching": ("", "a `[comms.switching]` table (below); unset: `[topology]` throughout"),
+    },
+}
+
+_SWITCHING_KEYS = {
+    "graphs": (
+        "required: a list of `[topology]` tables (the same kinds and keys); the scenario's "
+        "`[topology]` is graph 0, these are graphs 1, 2, ..."
+    ),
+    "schedule": (
+        "a list of `[time s, graph]` pairs, the first at time 0, times increasing: each "
+        "graph is in force from its time on"
+    ),
+    "transition": (
+        "a row-stochastic matrix over the graphs (rows sum to 1): each control period, an "
+        "env in graph g moves to graph h with probability `transition[g][h]`; graph 0 at reset"
+    ),
 }
 
 _GAIN_KEYS = {
@@ -459,6 +490,18 @@ def _scenario_schema() -> str:
     out += _dataclass_table(scn.SensorNoise, "sensor_noise", {})
     out += ["", "### `[termination]`", ""]
     out += _dataclass_table(scn.Termination, "termination", {})
+    out += ["", "### `[comms]`", ""]
+    out += [
+        "Communication faults, all off by default (see the faults page). With any of them "
+        "on, observations carry the age of each neighbour's and of the leader's data.",
+        "",
+    ]
+    out += _dataclass_table(scn.Comms, "comms", {})
+    _check_documented(set(scn.SWITCHING_KEYS), set(_SWITCHING_KEYS), "[comms.switching]")
+    out += ["", "#### `[comms.switching]`", "", "Exactly one of `schedule` and `transition`.", ""]
+    out += _head("key", "meaning")
+    for key, meaning in _SWITCHING_KEYS.items():
+        out.append(_row(f"`{key}`", meaning))
     return "\n".join(out)
 
 

@@ -44,6 +44,7 @@ def test_worked_example_loads(tmp_path: Path) -> None:
     assert sc.topology.directed
     assert sc.actuator.enforce
     assert len(sc.position_disturbance.components) == 3
+    assert sc.comms.active and sc.comms.switching.schedule == ((0.0, 0), (10.0, 1))
 
 
 def test_minimal_file_gets_the_documented_defaults(tmp_path: Path) -> None:
@@ -61,6 +62,7 @@ def test_minimal_file_gets_the_documented_defaults(tmp_path: Path) -> None:
         (sc.actuator, scn.Actuator),
         (sc.sensor_noise, scn.SensorNoise),
         (sc.termination, scn.Termination),
+        (sc.comms, scn.Comms),
     ):
         for f in dataclasses.fields(cls):
             assert getattr(section, f.name) == f.default, (cls.__name__, f.name)

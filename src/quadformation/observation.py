@@ -15,10 +15,18 @@ Each agent's observation is one flat float32 vector with this layout
     neighbours        (8K) per in-neighbour slot k (padded to the max in-degree K):
                            [mask, a_ij, p_i − p_j − (Δ_i − Δ_j) (3), v_i − v_j (3)]
     absolute          (9)  optional: p_i, χ_d, χ̇_d
+    neighbour_age     (K)  with [comms]: age of each slot's data, s (0 where padded)
+    leader_age        (1)  with [comms]: age of the leader data, s (0 when b_i = 0)
+
+With ``[comms]`` (:mod:`quadformation.comms`), p_j, v_j and χ_d, χ̇_d are the
+last values received (``Received``), and the mask, a_ij and b_i those of the
+graph in force; K is the largest in-degree over the graphs. Without it they are
+the live values of the ``[topology]``.
 
 Sensor noise (``Scenario.sensor_noise``) adds white Gaussian noise per entry:
 position std on the position errors, velocity std on velocities and velocity
-errors, attitude std on angles, rate std on rates.
+errors, attitude std on angles, rate std on rates. Padded neighbour slots and
+the leader terms of an agent without a leader link stay exactly 0.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from numba import prange
 
 from ._compile import serial_and_threaded
 from ._types import Float32Array, FloatArray
+from .comms import CommsModel, Received
 from .scenario import Scenario
 from .world import PARALLEL_BATCH
 
@@ -55,6 +64,7 @@ class ObsLayout:
     max_in_degree: int
     action_dim: int
     absolute: bool
+    comms: bool = False
 
     @property
     def prev_action(self) -> int:
@@ -69,8 +79,12 @@ class ObsLayout:
         return self.neighbours + SLOT * self.max_in_degree
 
     @property
-    def size(self) -> int:
+    def comms_start(self) -> int:
         return self.absolute_start + (9 if self.absolute else 0)
+
+    @property
+    def size(self) -> int:
+        return self.comms_start + (self.max_in_degree + 1 if self.comms else 0)
 
     def parts(self) -> dict[str, slice]:
         out, start = {}, 0
@@ -80,7 +94,11 @@ class ObsLayout:
         out["previous_action"] = slice(self.prev_action, self.neighbours)
         out["neighbours"] = slice(self.neighbours, self.absolute_start)
         if self.absolute:
-            out["absolute"] = slice(self.absolute_start, self.size)
+            out["absolute"] = slice(self.absolute_start, self.comms_start)
+        if self.comms:
+            ages = self.comms_start + self.max_in_degree
+            out["neighbour_age"] = slice(self.comms_start, ages)
+            out["leader_age"] = slice(ages, ages + 1)
         return out
 
     def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -117,21 +135,32 @@ def _observe(
     ad,
     offsets,
     mean_offset,
+    graph,
     neighbors,
     weights,
     mask,
     leader,
+    nsrc,
+    nidx,
+    lsrc,
     u_real,
     prev,
     absolute,
     out,
 ):
+    # Graph g = graph[b] is in force in env b: neighbors, weights, mask (G, n, K) and
+    # leader (G, n). Neighbour slot s of agent i reads nsrc[b, nidx[g, i, s], 0:6]
+    # (p_j, v_j); agent i's leader terms read lsrc[b, i or 0, 0:6] (χ_d, χ̇_d). Without
+    # [comms]: one graph, nsrc = x and nidx = neighbors (the live state), lsrc the
+    # reference (one row).
     nb, na = x.shape[0], x.shape[1]
-    K = neighbors.shape[1]
+    K = neighbors.shape[2]
     A = prev.shape[2]
     base_n = 22 + A
     size = out.shape[2]
+    per_agent_leader = lsrc.shape[1] > 1
     for b in prange(nb):
+        g = graph[b]
         for i in range(na):
             o = out[b, i]
             y = x[b, i]
@@ -141,12 +170,13 @@ def _observe(
                 o[6 + k] = y[9 + k]
                 o[9 + k] = u_real[b, i, k]
                 o[12 + k] = ad[b, k]
-            bi = leader[i]
+            bi = leader[g, i]
+            li = i if per_agent_leader else 0
             o[15] = bi
             for k in range(3):
                 if bi > 0.0:
-                    o[16 + k] = y[k] - pd[b, k] - offsets[i, k] + mean_offset[k]  # (13)
-                    o[19 + k] = y[3 + k] - vd[b, k]
+                    o[16 + k] = y[k] - lsrc[b, li, k] - offsets[i, k] + mean_offset[k]  # (13)
+                    o[19 + k] = y[3 + k] - lsrc[b, li, 3 + k]
                 else:
                     o[16 + k] = 0.0
                     o[19 + k] = 0.0
@@ -154,11 +184,11 @@ def _observe(
                 o[22 + a] = prev[b, i, a]
             for s in range(K):
                 base = base_n + 8 * s
-                if mask[i, s]:
-                    j = neighbors[i, s]
-                    yj = x[b, j]
+                if mask[g, i, s]:
+                    j = neighbors[g, i, s]
+                    yj = nsrc[b, nidx[g, i, s]]
                     o[base] = 1.0
-                    o[base + 1] = weights[i, s]
+                    o[base + 1] = weights[g, i, s]
                     for k in range(3):
                         o[base + 2 + k] = y[k] - yj[k] - (offsets[i, k] - offsets[j, k])
                         o[base + 5 + k] = y[3 + k] - yj[3 + k]
@@ -186,20 +216,40 @@ _OBSERVE = serial_and_threaded(_observe)
 
 
 class Observer:
-    """Builds observations for a scenario and layout (a new float32 array per call)."""
+    """Builds observations for a scenario and layout (a new float32 array per call).
 
-    def __init__(self, scenario: Scenario, layout: ObsLayout) -> None:
+    ``comms``: the scenario's :class:`~quadformation.comms.CommsModel` when it has
+    communication faults (then every call passes what the receivers hold).
+    """
+
+    def __init__(
+        self, scenario: Scenario, layout: ObsLayout, comms: CommsModel | None = None
+    ) -> None:
         topo = scenario.topology
         self.layout = layout
+        self.comms = comms
         self._offsets = np.ascontiguousarray(scenario.offsets, dtype=np.float64)
         self._mean_offset = self._offsets.mean(axis=0)
-        self._neighbors = np.ascontiguousarray(topo.neighbors, dtype=np.int64)
-        self._weights = np.ascontiguousarray(topo.weights, dtype=np.float64)
-        self._mask = np.ascontiguousarray(topo.mask, dtype=np.bool_)
-        self._leader = np.ascontiguousarray(topo.leader, dtype=np.float64)
+        if comms is None:
+            self._neighbors = np.ascontiguousarray(topo.neighbors[None], dtype=np.int64)
+            self._weights = np.ascontiguousarray(topo.weights[None], dtype=np.float64)
+            self._mask = np.ascontiguousarray(topo.mask[None], dtype=np.bool_)
+            self._leader = np.ascontiguousarray(topo.leader[None], dtype=np.float64)
+            self._source_index = self._neighbors
+        else:
+            self._neighbors, self._weights = comms.neighbors, comms.weights
+            self._mask, self._leader = comms.mask, comms.leader
+            self._source_index = np.ascontiguousarray(comms.source_index)
+        self._one_graph: dict[int, np.ndarray] = {}
         self._reference = scenario.reference
         std = layout.noise_std(scenario.sensor_noise)
         self._noise = std if np.any(std > 0) else None
+
+    def _graph_zero(self, batch: int) -> np.ndarray:
+        g = self._one_graph.get(batch)
+        if g is None:
+            g = self._one_graph[batch] = np.zeros(batch, np.int64)
+        return g
 
     def __call__(
         self,
@@ -209,30 +259,50 @@ class Observer:
         prev_action: Float32Array,
         rngs: Sequence[np.random.Generator] | None = None,
         reference: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        received: Received | None = None,
+        ages: tuple[FloatArray, FloatArray] | None = None,
     ) -> Float32Array:
         """Observations (B, n, size) float32 for plant state ``x`` at times ``t``; every
         entry finite (a non-finite one, as a diverged plant gives, is 0).
 
         ``reference`` is χ_d(t), χ̇_d(t), χ̈_d(t) if the caller has evaluated it.
+        With comms faults, ``received`` is what the receivers hold and ``ages`` the
+        per-slot (B, n, K) and leader (B, n) data ages, s.
         """
         pd, vd, ad = self._reference(t) if reference is None else reference
+        B = x.shape[0]
         out = np.empty((*x.shape[:2], self.layout.size), dtype=np.float32)
-        _OBSERVE[x.shape[0] >= PARALLEL_BATCH](
+        if self.comms is None:
+            graph, nsrc = self._graph_zero(B), x
+            lsrc = np.concatenate([pd, vd], axis=1)[:, None, :]
+        else:
+            if received is None or ages is None:
+                raise ValueError("this scenario has comms faults: pass what the agents received")
+            graph, nsrc, lsrc = received.graph, received.neighbours, received.leader
+        _OBSERVE[B >= PARALLEL_BATCH](
             x,
             pd,
             vd,
             ad,
             self._offsets,
             self._mean_offset,
+            graph,
             self._neighbors,
             self._weights,
             self._mask,
             self._leader,
+            nsrc,
+            self._source_index,
+            lsrc,
             u_real,
             prev_action,
             self.layout.absolute,
             out,
         )
+        if self.comms is not None:
+            parts = self.layout.parts()
+            out[..., parts["neighbour_age"]] = ages[0]
+            out[..., parts["leader_age"]] = ages[1][..., None]
         if self._noise is not None:
             if rngs is None:
                 raise ValueError("this scenario has sensor noise: pass the envs' generators")
@@ -240,4 +310,21 @@ class Observer:
             out += (self._noise * draws).astype(np.float32)
             # Noise is finite, but float32 can overflow near its limit.
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            self._zero_absent(out)
         return out
+
+    def _zero_absent(self, out: Float32Array) -> None:
+        """Padded neighbour slots and absent leader terms back to 0 after the noise.
+
+        Their flags carry no noise (mask, a_ij and b_i have std 0), so the
+        observation's own flags say which entries are absent.
+        """
+        lay = self.layout
+        K = lay.max_in_degree
+        slots = out[..., lay.neighbours : lay.neighbours + SLOT * K].reshape(
+            *out.shape[:2], K, SLOT
+        )
+        slots[slots[..., 0] == 0.0] = 0.0
+        p = lay.parts()
+        lead = out[..., p["leader_error"].start : p["leader_velocity"].stop]
+        lead[out[..., p["leader_weight"].start] == 0.0] = 0.0

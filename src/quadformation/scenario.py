@@ -169,6 +169,64 @@ class Termination:
     collision_radius: float | None = None  # m, crash if two agents come closer
 
 
+@dataclass(frozen=True)
+class Switching:
+    """A schedule or a Markov chain over communication graphs (``[comms.switching]``).
+
+    ``graphs[0]`` is the scenario's ``[topology]``, ``graphs[1:]`` the tables of
+    ``comms.switching.graphs``. Either ``schedule`` holds ``(time s, graph index)``
+    pairs, the first at time 0, each graph in force from its time on; or
+    ``transition`` is a row-stochastic (G, G) matrix: each control period, env b
+    moves from graph g to graph h with probability ``transition[g, h]``, starting
+    from graph 0 at reset.
+    """
+
+    graphs: tuple[topology.Topology, ...]
+    schedule: tuple[tuple[float, int], ...] | None = None
+    transition: np.ndarray | None = None
+
+    @property
+    def max_in_degree(self) -> int:
+        return max(g.max_in_degree for g in self.graphs)
+
+
+@dataclass(frozen=True)
+class Comms:
+    """Communication faults (``[comms]``); all off by default.
+
+    ``packet_loss`` and ``leader_loss``: the probability that a directed
+    neighbour link j → i, or a leader link, delivers nothing in a control
+    period; the receiver then holds the last message it got, and knows its age.
+    ``delay`` and ``leader_delay``: ``(low, high)`` seconds, whole multiples of
+    the control period; each link's delay is drawn uniformly from the multiples
+    in [low, high] at reset (fixed when low == high). ``switching``: graphs that
+    change over time (None: the ``[topology]`` throughout).
+    """
+
+    packet_loss: float = 0.0
+    delay: tuple[float, float] = (0.0, 0.0)
+    leader_loss: float = 0.0
+    leader_delay: tuple[float, float] = (0.0, 0.0)
+    switching: Switching | None = None
+
+    @property
+    def active(self) -> bool:
+        return bool(
+            self.packet_loss > 0
+            or self.leader_loss > 0
+            or self.delay[1] > 0
+            or self.leader_delay[1] > 0
+            or self.switching is not None
+        )
+
+
+# A delay of more control periods than this is refused: the receivers keep that
+# many past messages per agent and env.
+MAX_DELAY_PERIODS = 1000
+COMMS_KEYS = frozenset({"packet_loss", "delay", "leader_loss", "leader_delay", "switching"})
+SWITCHING_KEYS = frozenset({"graphs", "schedule", "transition"})
+
+
 _PAPER_POSITIONS = ((-3.0, 5.0, 0.0), (1.0, -4.0, 0.0), (2.0, 3.0, 0.0))
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -210,6 +268,7 @@ class Scenario:
     gains: Gains
     sensor_noise: SensorNoise
     termination: Termination
+    comms: Comms
     spec: Mapping[str, Any]  # the validated source mapping, for replace() and saving
     # Whether the default expert is expected to solve it (tests hold shipped files to it).
     expert_solves: bool = True
@@ -252,6 +311,7 @@ SECTIONS = {
     "controller",
     "sensor_noise",
     "termination",
+    "comms",
 }
 
 
@@ -304,8 +364,7 @@ TOPOLOGY_KEYS = frozenset(
 )
 
 
-def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
-    where = "topology"
+def _build_topology(d: Mapping[str, Any], n: int, where: str = "topology") -> topology.Topology:
     _check_keys(
         d,
         set(TOPOLOGY_KEYS),
@@ -314,18 +373,18 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
     kind = d.get("kind", "chain")
     args = {k: v for k, v in d.items() if k != "kind"}
     builders = {**topology.BUILDERS, "adjacency": None}
-    V.check_choice(kind, "topology.kind", sorted(builders))
+    V.check_choice(kind, f"{where}.kind", sorted(builders))
     try:
         if kind == "paper":
             if args:
-                raise ValueError(f"topology: kind 'paper' takes no arguments, got {sorted(args)}")
+                raise ValueError(f"{where}: kind 'paper' takes no arguments, got {sorted(args)}")
             topo = topology.paper()
         elif kind == "adjacency":
             _check_keys(args, {"adjacency", "leader_weights"}, where)
             topo = topology.from_adjacency(
-                V.check_array(args["adjacency"], "topology.adjacency", (n, n), describe=_per(n)),
+                V.check_array(args["adjacency"], f"{where}.adjacency", (n, n), describe=_per(n)),
                 V.check_array(
-                    args["leader_weights"], "topology.leader_weights", (n,), describe=_per(n)
+                    args["leader_weights"], f"{where}.leader_weights", (n,), describe=_per(n)
                 ),
             )
         elif kind == "edges":
@@ -333,12 +392,109 @@ def _build_topology(d: Mapping[str, Any], n: int) -> topology.Topology:
         else:
             topo = builders[kind](n, **args)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"topology (kind {kind!r}, n_agents = {n}): {exc}") from None
+        raise ValueError(f"{where} (kind {kind!r}, n_agents = {n}): {exc}") from None
     except KeyError as exc:
-        raise ValueError(f"topology (kind {kind!r}): missing key {exc.args[0]!r}") from None
+        raise ValueError(f"{where} (kind {kind!r}): missing key {exc.args[0]!r}") from None
     if topo.n_agents != n:
-        raise ValueError(f"topology: kind {kind!r} has {topo.n_agents} agents but n_agents = {n}")
+        raise ValueError(f"{where}: kind {kind!r} has {topo.n_agents} agents but n_agents = {n}")
     return topo
+
+
+def _delay_range(v: Any, where: str, period: float) -> tuple[float, float]:
+    """A delay (s) or [low, high] (s): whole multiples of the control period."""
+    if isinstance(v, list | tuple):
+        if len(v) != 2:
+            raise ValueError(f"{where}={v!r}: expected a number of seconds or [low, high]")
+        lo, hi = (_num(x, f"{where}[{k}]", low=0.0, unit="s") for k, x in enumerate(v))
+        if lo > hi:
+            raise ValueError(f"{where}={v!r}: low must not exceed high")
+    else:
+        lo = hi = _num(v, where, low=0.0, unit="s")
+    for x in (lo, hi):
+        steps = x / period
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ValueError(
+                f"{where}={v!r}: a delay must be a whole multiple of time.control_period="
+                f"{period:g} s (got {x:g} s = {steps:g} periods)"
+            )
+        if round(steps) > MAX_DELAY_PERIODS:
+            raise ValueError(
+                f"{where}={v!r}: {x:g} s is {round(steps)} control periods; allowed at most "
+                f"{MAX_DELAY_PERIODS}"
+            )
+    return float(lo), float(hi)
+
+
+def _build_switching(d: Any, n: int, base: topology.Topology) -> Switching:
+    where = "comms.switching"
+    d = V.check_table(d, where)
+    _check_keys(d, set(SWITCHING_KEYS), where)
+    tables = d.get("graphs")
+    if not isinstance(tables, list | tuple) or not tables:
+        raise ValueError(
+            f"{where}.graphs={tables!r}: expected a list of one or more [topology] tables "
+            "(graph 0 is the scenario's [topology]; these are graphs 1, 2, ...)"
+        )
+    more = (
+        _build_topology(V.check_table(t, f"{where}.graphs[{k}]"), n, f"{where}.graphs[{k}]")
+        for k, t in enumerate(tables)
+    )
+    graphs = (base, *more)
+    G = len(graphs)
+    if ("schedule" in d) == ("transition" in d):
+        raise ValueError(f"{where}: give either 'schedule' or 'transition', not both or neither")
+    if "schedule" in d:
+        rows = d["schedule"]
+        if not isinstance(rows, list | tuple) or not rows:
+            raise ValueError(f"{where}.schedule={rows!r}: expected a list of [time s, graph]")
+        schedule = []
+        for k, row in enumerate(rows):
+            w = f"{where}.schedule[{k}]"
+            if not isinstance(row, list | tuple) or len(row) != 2:
+                raise ValueError(f"{w}={row!r}: expected [time s, graph index]")
+            t = _num(row[0], f"{w}[0]", low=0.0, high=V.MAX_DURATION, unit="s")
+            g = V.check_int(row[1], f"{w}[1]", low=0, high=G - 1)
+            if schedule and t <= schedule[-1][0]:
+                raise ValueError(
+                    f"{w}: times must increase (got {t:g} s after {schedule[-1][0]:g} s)"
+                )
+            schedule.append((t, g))
+        if schedule[0][0] != 0.0:
+            raise ValueError(
+                f"{where}.schedule: the first entry must be at time 0 (got {schedule[0][0]:g} s)"
+            )
+        return Switching(graphs, schedule=tuple(schedule))
+    p = V.check_array(
+        d["transition"],
+        f"{where}.transition",
+        (G, G),
+        low=0.0,
+        high=1.0,
+        describe=f"row-stochastic over the {G} graphs ([topology] and graphs)",
+    )
+    sums = p.sum(axis=1)
+    bad = np.flatnonzero(np.abs(sums - 1.0) > 1e-9)
+    if bad.size:
+        raise ValueError(
+            f"{where}.transition: row {int(bad[0])} sums to {sums[bad[0]]:g}; "
+            "every row must sum to 1"
+        )
+    p = np.array(p, dtype=np.float64)
+    p.setflags(write=False)
+    return Switching(graphs, transition=p)
+
+
+def _build_comms(d: Any, n: int, base: topology.Topology, period: float) -> Comms:
+    d = V.check_table(d, "comms")
+    _check_keys(d, set(COMMS_KEYS), "comms")
+    prob = {"low": 0.0, "high": 1.0}
+    return Comms(
+        packet_loss=_num(d.get("packet_loss", 0.0), "comms.packet_loss", **prob),
+        delay=_delay_range(d.get("delay", 0.0), "comms.delay", period),
+        leader_loss=_num(d.get("leader_loss", 0.0), "comms.leader_loss", **prob),
+        leader_delay=_delay_range(d.get("leader_delay", 0.0), "comms.leader_delay", period),
+        switching=_build_switching(d["switching"], n, base) if "switching" in d else None,
+    )
 
 
 def _build_formation(d: Mapping[str, Any], n: int) -> tuple[np.ndarray, str]:
@@ -416,6 +572,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         raise ValueError(f"time.duration={time.duration} is shorter than one control period")
 
     topo = _build_topology(spec.get("topology", {"kind": "chain"}), n)
+    comms = _build_comms(spec.get("comms", {}), n, topo, time.control_period)
     offsets, formation_name = _build_formation(spec.get("formation", {"kind": "polygon"}), n)
     reference = _build_reference(spec.get("reference", {"kind": "helix"}))
 
@@ -558,6 +715,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         gains=gains,
         sensor_noise=noise,
         termination=term,
+        comms=comms,
         spec=spec,
         expert_solves=expert_solves,
     )

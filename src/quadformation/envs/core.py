@@ -41,6 +41,7 @@ from .._types import Float32Array, FloatArray
 from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, as_real_array, check_actions
 from ..codes import CRASH_REASONS as CRASH_REASONS  # re-exported: names of the codes
 from ..codes import CrashCode
+from ..comms import CommsModel, CommsState
 from ..observation import Observer, ObsLayout
 from ..scenario import SECTIONS, Scenario, load_scenario
 
@@ -179,10 +180,19 @@ class FormationCore:
         if max_cycles is None:
             max_cycles = scenario.time.max_cycles
         self.max_cycles = _check_max_cycles(max_cycles, batch)
+        # Communication faults: None when [comms] is all off (observations from the
+        # live state); the receivers' state is built at reset.
+        self.comms_model = CommsModel(scenario) if scenario.comms.active else None
+        self.comms: CommsState | None = None
         self.layout = ObsLayout(
-            scenario.topology.max_in_degree, self.actions.dim, bool(absolute_observations)
+            self.comms_model.max_in_degree
+            if self.comms_model is not None
+            else scenario.topology.max_in_degree,
+            self.actions.dim,
+            bool(absolute_observations),
+            comms=self.comms_model is not None,
         )
-        self.observer = Observer(scenario, self.layout)
+        self.observer = Observer(scenario, self.layout, self.comms_model)
         self._gains = scenario.gains.attitude_array()
         self._limits = world.limits_array(scenario)
         self._has_gusts = bool(
@@ -206,12 +216,25 @@ class FormationCore:
             self.seed(seed)
         self.state = world.reset(self.scenario, self.rngs)
         self.prev_action[:] = 0.0
+        if self.comms_model is not None:
+            self.comms = CommsState(self.comms_model, self.batch)
+            self._reset_comms(np.arange(self.batch))
         return self.observe()
 
     def reset_rows(self, rows: np.ndarray) -> None:
         """Reset the envs ``rows`` in place (auto-reset of vector envs)."""
         world.reset_rows(self._require(), self.scenario, rows, self.rngs)
         self.prev_action[rows] = 0.0
+        if self.comms is not None:
+            self._reset_comms(np.asarray(rows))
+
+    def _reset_comms(self, rows: np.ndarray) -> None:
+        s = self._require()
+        assert self.comms is not None
+        t = s.t[rows]
+        pd, vd, _ = self.scenario.reference(t)
+        leader = np.concatenate([pd, vd], axis=1)
+        self.comms.reset_rows(rows, s.x[rows], leader, t, [self.rngs[r] for r in rows])
 
     def observe(
         self, rows: np.ndarray | None = None, reference: tuple | None = None
@@ -221,11 +244,29 @@ class FormationCore:
         ``reference``: χ_d, χ̇_d, χ̈_d at the envs' times, if already evaluated.
         """
         s = self._require()
+        received = ages = None
+        if self.comms is not None:
+            received = self.comms.received()
+            _, age, _, lead_age = self.comms.slot_view()
+            ages = (age, lead_age)
         if rows is None:
-            obs = self.observer(s.x, s.t, s.u_real, self.prev_action, self.rngs, reference)
+            obs = self.observer(
+                s.x, s.t, s.u_real, self.prev_action, self.rngs, reference, received, ages
+            )
         else:
             rngs = [self.rngs[r] for r in rows]
-            obs = self.observer(s.x[rows], s.t[rows], s.u_real[rows], self.prev_action[rows], rngs)
+            if received is not None and ages is not None:
+                received, ages = received.rows(rows), (ages[0][rows], ages[1][rows])
+            obs = self.observer(
+                s.x[rows],
+                s.t[rows],
+                s.u_real[rows],
+                self.prev_action[rows],
+                rngs,
+                None,
+                received,
+                ages,
+            )
         return obs  # finite: the observer gives 0 for a diverged plant's entries
 
     def _require(self) -> world.WorldState:
@@ -278,6 +319,9 @@ class FormationCore:
         )
         self.prev_action[:] = a
         reference = self.scenario.reference(s.t)  # once per step
+        if self.comms is not None:
+            leader = np.concatenate([reference[0], reference[1]], axis=1)
+            self.comms.advance(s.steps, s.x, leader, s.t, self.rngs)
         e_f, e_c, code = world.assess(s, self.scenario, reference[0], self._edges)
         if self.scenario.termination.collision_radius is not None:
             code = np.where(code == 0, self._collisions(), code)
@@ -294,7 +338,23 @@ class FormationCore:
             "formation_error_measured": e_f,
             "centroid_error_measured": e_c,
         }
+        if self.comms is not None:
+            info.update(self.comms_info())
         return self.observe(reference=reference), rewards, terminated, truncated, info
+
+    def comms_info(self) -> dict[str, np.ndarray]:
+        """With comms faults: ``link_up`` (B, n, K) bool (slot k delivered in the last
+        period), ``data_age`` (B, n, K) s, ``leader_up`` (B, n), ``leader_data_age``
+        (B, n) s, ``graph`` (B,) int64 (the graph in force); padded slots read False, 0."""
+        assert self.comms is not None
+        up, age, lead_up, lead_age = self.comms.slot_view()
+        return {
+            "link_up": up,
+            "data_age": age,
+            "leader_up": lead_up,
+            "leader_data_age": lead_age,
+            "graph": self.comms.graph.copy(),
+        }
 
     def local_errors(self) -> tuple[FloatArray, FloatArray]:
         """Per-agent in-edge formation error e_i and leader error b_i‖e_L,i‖, (B, n) each."""

@@ -105,7 +105,10 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     The same keys on every step from ``reset``, numeric values only:
     ``formation_error``, ``centroid_error`` (float64, m; capped on a crash step,
     see ``envs.core``), ``position_disturbance``, ``attitude_disturbance``
-    ((3,) float64), ``saturated`` (bool), ``crash_code`` (int64).
+    ((3,) float64), ``saturated`` (bool), ``crash_code`` (int64). With a
+    ``[comms]`` section, also ``link_up`` ((K,) bool: the slot's link delivered in
+    the last period), ``data_age`` ((K,) float64, s), ``leader_up`` (bool),
+    ``leader_data_age`` (float64, s) and ``graph`` (int64, the graph in force).
 
     ## Arguments
     scenario: preset or file name, path, or ``Scenario`` (default ``"paper"``).
@@ -284,6 +287,7 @@ class FormationEnv(RenderingMixin, ParallelEnv):
             e_c = np.float64(info["centroid_error"][0])
             code, saturated = np.int64(info["crash_code"][0]), info["saturated"][0]
         pos, att = self.core.disturbances()
+        comms = self.core.comms_info() if self.core.comms is not None else None
         out = {}
         for a in self.agents:
             i = self._index[a]
@@ -295,6 +299,14 @@ class FormationEnv(RenderingMixin, ParallelEnv):
                 "saturated": saturated[i],  # np.bool_
                 "crash_code": code,
             }
+            if comms is not None:
+                out[a].update(
+                    link_up=comms["link_up"][0, i],
+                    data_age=comms["data_age"][0, i],
+                    leader_up=comms["leader_up"][0, i],
+                    leader_data_age=comms["leader_data_age"][0, i],
+                    graph=comms["graph"][0],
+                )
         return out
 
     def state(self) -> np.ndarray:

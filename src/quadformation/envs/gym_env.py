@@ -83,14 +83,16 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
         info = self._info(e_f[0], e_c[0], 0, np.zeros(n, dtype=bool))
         return obs.reshape(-1), info
 
-    @staticmethod
-    def _info(e_f: Any, e_c: Any, code: Any, saturated: np.ndarray) -> dict[str, Any]:
-        return {
+    def _info(self, e_f: Any, e_c: Any, code: Any, saturated: np.ndarray) -> dict[str, Any]:
+        info = {
             "formation_error": np.float64(e_f),
             "centroid_error": np.float64(e_c),
             "crash_code": np.int64(code),
             "saturated": np.array(saturated, dtype=bool),
         }
+        if self.core.comms is not None:  # the one env's comms entries: (n, K), (n,), ()
+            info.update({k: v[0] for k, v in self.core.comms_info().items()})
+        return info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.core.state is None:

@@ -77,16 +77,25 @@ class FormationTorchRLEnv(EnvBase):
         def box(limit: float, *shape: int) -> Bounded:
             return Bounded(low=-limit, high=limit, shape=shape, dtype=torch.float32, device=dev)
 
-        info = Composite(
+        entries: dict[str, Any] = dict(
             crash_code=Categorical(
                 n=len(CRASH_REASONS), shape=(B, n), dtype=torch.int64, device=dev
             ),
             formation_error=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
             centroid_error=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
             saturated=flags(B, n),
-            shape=(B, n),
-            device=dev,
         )
+        model = core.comms_model
+        if model is not None:
+            K = core.layout.max_in_degree
+            entries.update(
+                link_up=flags(B, n, K),
+                data_age=Unbounded(shape=(B, n, K), dtype=torch.float32, device=dev),
+                leader_up=flags(B, n),
+                leader_data_age=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
+                graph=Categorical(n=model.n_graphs, shape=(B, n), dtype=torch.int64, device=dev),
+            )
+        info = Composite(entries, shape=(B, n), device=dev)
         self.observation_spec = Composite(
             {
                 GROUP: Composite(
@@ -209,6 +218,21 @@ class FormationTorchRLEnv(EnvBase):
         return self._pack(last, rewards)
 
     # -- numpy -> tensordict -----------------------------------------------------------------
+    def _comms_tensors(self) -> dict[str, torch.Tensor]:
+        """The comms infos of the core's current state (none without [comms])."""
+        core = self.core
+        if core.comms is None:
+            return {}
+        c = core.comms_info()
+        n = self.n_agents
+        return {
+            "link_up": torch.from_numpy(c["link_up"]),
+            "data_age": torch.from_numpy(c["data_age"].astype(np.float32)),
+            "leader_up": torch.from_numpy(c["leader_up"]),
+            "leader_data_age": torch.from_numpy(c["leader_data_age"].astype(np.float32)),
+            "graph": torch.from_numpy(np.repeat(c["graph"][:, None], n, axis=1)),
+        }
+
     def _pack(self, last: dict[str, np.ndarray], rewards: np.ndarray | None = None) -> TensorDict:
         """The step's (or reset's) tensordict from the core's arrays, on the env's device."""
         B, n = self.core.batch, self.n_agents
@@ -232,6 +256,7 @@ class FormationTorchRLEnv(EnvBase):
                         np.repeat(last["centroid_error"].astype(np.float32)[:, None], n, axis=1)
                     ),
                     "saturated": as_tensor(np.array(last["saturated"], dtype=bool)),
+                    **self._comms_tensors(),
                 },
                 batch_size=(B, n),
             ),

@@ -124,6 +124,7 @@ class FormationVectorEnv(VectorEnv):
     def _infos(
         self, e_f: np.ndarray, e_c: np.ndarray, code: np.ndarray, saturated: np.ndarray
     ) -> dict[str, Any]:
+        """The batched infos, with the comms entries of the core's current state."""
         infos: dict[str, Any] = {}
         values = {
             "formation_error": np.asarray(e_f, dtype=np.float64),
@@ -131,6 +132,8 @@ class FormationVectorEnv(VectorEnv):
             "crash_code": np.asarray(code, dtype=np.int64),
             "saturated": np.asarray(saturated, dtype=bool),
         }
+        if self.core.comms is not None:
+            values.update(self.core.comms_info())
         for key, value in values.items():
             infos[key] = value.copy()
             infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
