@@ -11,6 +11,7 @@ nav:
   - Stable-Baselines3 and SuperSuit: sb3.md
   - Ray (benchmarks on a cluster): ray.md
   - Scenarios: scenarios.md
+  - Communication faults: faults.md
   - Reproduction of the paper: reproduction.md
   - Policy benchmark: benchmark.md
   - Performance: performance.md

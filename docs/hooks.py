@@ -509,6 +509,45 @@ def _names(values: Any) -> str:
     return ", ".join(f'`"{v}"`' for v in values)
 
 
+def faults_table(path: Path | None = None) -> str:
+    """The committed fault sweep (``quadformation faults``) as one table."""
+    rows = json.loads((path or BENCH_RESULTS / "faults.json").read_text(encoding="utf-8"))
+    by = {(r["fault"], r["value"], r["policy"]): r for r in rows}
+    points = list(dict.fromkeys((r["fault"], r["value"]) for r in rows))
+
+    def cell(r: dict[str, Any] | None, key: str) -> str:
+        if r is None or r[key]["mean"] is None:
+            return "—"
+        return f"{r[key]['mean']:.3g}"
+
+    out = _head(
+        "fault",
+        "value",
+        "expert final E_f (m)",
+        "expert final E_c (m)",
+        "expert T* (s)",
+        "linear consensus final E_f (m)",
+        "linear consensus final E_c (m)",
+    )
+    for fault, value in points:
+        e, lc = by.get((fault, value, "expert")), by.get((fault, value, "linear-consensus"))
+        conv = "—"
+        if e is not None and e["convergence_time"]["mean"] is not None:
+            conv = f"{e['convergence_time']['mean']:.3g}"
+        out.append(
+            _row(
+                fault.replace("_", " "),
+                f"{value:g}",
+                cell(e, "formation_error_rms_final"),
+                cell(e, "centroid_error_rms_final"),
+                conv,
+                cell(lc, "formation_error_rms_final"),
+                cell(lc, "centroid_error_rms_final"),
+            )
+        )
+    return "\n".join(out)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -575,6 +614,7 @@ _LIVE = {
     "<!-- live:scenarios -->": _scenarios,
     "<!-- live:scenario-schema -->": _scenario_schema,
     "<!-- live:bench-targets -->": bench_targets_table,
+    "<!-- live:faults -->": lambda: faults_table(),
 }
 
 

@@ -132,6 +132,15 @@ SUITES: dict[str, list[str]] = {
     "paper": ["paper"],
     # saturation, sensor noise, strong gusts, mass error, a larger team
     "stress": ["saturation", "sensor_noise", "paper_gusts", "mass_error", "hexagon_ring"],
+    # [comms]: lost packets, delays, switching graphs (docs/faults.md)
+    "faults": [
+        "faults_loss",
+        "faults_heavy_loss",
+        "faults_delay",
+        "faults_jitter",
+        "faults_switching",
+        "faults_schedule",
+    ],
     "all": list_scenarios(),
 }
 
@@ -241,6 +250,8 @@ class SB3Policy:
     ``n`` is the model's frozen observation normalisation (identity if none).
     With ``hold`` > 1, π is evaluated at the first step of an episode and every
     ``hold`` steps after it, and held in between (the expert runs every step).
+    ``seen``: the number of leading observation entries π reads (None: all); a
+    model trained without ``[comms]`` reads the observation without its data ages.
     """
 
     def __init__(
@@ -250,8 +261,10 @@ class SB3Policy:
         scale: float | None = None,
         normalizer: ObservationNormalizer | None = None,
         hold: int = 1,
+        seen: int | None = None,
     ) -> None:
         self.model = model
+        self.seen = seen
         self.scale = scale
         self.normalizer = normalizer
         self.hold = hold
@@ -266,6 +279,8 @@ class SB3Policy:
         self._age[slice(None) if rows is None else rows] = 0
 
     def _policy(self, obs: np.ndarray) -> np.ndarray:
+        if self.seen is not None:
+            obs = obs[:, : self.seen]
         seen = obs if self.normalizer is None else self.normalizer(obs)
         pi, _ = self.model.predict(seen, deterministic=True)
         return np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
@@ -361,7 +376,11 @@ def _load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) ->
         if cache is not None:
             cache[path] = model
     shape = tuple(model.observation_space.shape)
-    if shape != (core.layout.size,):
+    lay = core.layout
+    # A model trained without [comms] reads a comms scenario's observation without
+    # the data ages at its end (the entries before them have the same layout).
+    seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
+    if shape != (core.layout.size,) and seen is None:
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {shape}; scenario "
             f"{core.scenario.name!r} gives ({core.layout.size},) (another max in-degree "
@@ -371,9 +390,9 @@ def _load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) ->
     norm = meta.get("observation_normalization")
     if norm is not None:
         norm = ObservationNormalizer.from_metadata(
-            norm, core.layout.size, f"model metadata {str(path.with_suffix('.json'))!r}"
+            norm, shape[0], f"model metadata {str(path.with_suffix('.json'))!r}"
         )
-    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)))
+    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen)
 
 
 def _allowed_policies() -> str:

@@ -93,6 +93,26 @@ def _benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _faults(args: argparse.Namespace) -> int:
+    from .fault_study import run
+
+    rows = run(
+        args.out,
+        episodes=args.episodes,
+        seed=args.seed,
+        quick=args.quick,
+        backend=args.backend,
+        address=args.address,
+    )
+    for r in rows:
+        e_f, e_c = r["formation_error_rms_final"]["mean"], r["centroid_error_rms_final"]["mean"]
+        print(
+            f"{r['fault']:>15} {r['value']:<5g} {r['policy']:<17} E_f {e_f:.4g} m  E_c {e_c:.4g} m"
+        )
+    print(f"wrote {Path(args.out) / 'faults.json'}")
+    return 0
+
+
 def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -200,6 +220,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_benchmark)
+
+    f = sub.add_parser(
+        "faults",
+        help="the expert's error against packet loss, delay and leader loss (faults.json/png)",
+    )
+    f.add_argument(
+        "--out", default="results/faults", help="output directory (default: %(default)s)"
+    )
+    f.add_argument("--episodes", type=int, default=4, help="episodes per point (default: 4)")
+    f.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    f.add_argument("--quick", action="store_true", help="12 s episodes instead of 30 s (smoke run)")
+    f.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
+    f.add_argument("--address", default=None, help="as for benchmark")
+    f.set_defaults(func=_faults)
 
     v = sub.add_parser(
         "render",
