@@ -196,6 +196,18 @@ _DATACLASS_KEYS: dict[str, dict[str, tuple[str, str]]] = {
     },
 }
 
+_FAILURE_KEYS = {
+    "agent": "required: the failing agent's index, 0 .. n_agents − 1 (one entry per agent)",
+    "time": "required: when it fails (s, within the episode)",
+    "kind": (
+        "required: {kinds}; `motor_out` caps its thrust at `fraction` of T_max and keeps it "
+        "in the team, `drop_out` takes it out of the team (frozen, no longer heard, out of "
+        "the errors and rewards). A failed drone that would crash leaves the team instead "
+        "of ending the episode"
+    ),
+    "fraction": "motor_out only: the thrust cap as a fraction of T_max, in [0, 1] (default 0.5)",
+}
+
 _SWITCHING_KEYS = {
     "graphs": (
         "required: a list of `[topology]` tables (the same kinds and keys); the scenario's "
@@ -363,7 +375,7 @@ def _scenario_schema() -> str:
 
     _check_documented(
         scn.SECTIONS - set(_DATACLASS_KEYS) - {"topology", "formation", "reference"}
-        - {"disturbance", "controller"},
+        - {"disturbance", "controller", "failures"},
         set(_TOP),
         "the top level",
     )  # fmt: skip
@@ -502,6 +514,16 @@ def _scenario_schema() -> str:
     out += _head("key", "meaning")
     for key, meaning in _SWITCHING_KEYS.items():
         out.append(_row(f"`{key}`", meaning))
+    _check_documented(set(scn.FAILURE_KEYS), set(_FAILURE_KEYS), "[[failures]]")
+    out += ["", "### `[[failures]]`", ""]
+    out += [
+        "A list of tables (none by default), one per failing agent "
+        "(see the [faults page](faults.md)).",
+        "",
+    ]
+    out += _head("key", "meaning")
+    for key, meaning in _FAILURE_KEYS.items():
+        out.append(_row(f"`{key}`", meaning.format(kinds=_names(scn.FAILURE_KINDS))))
     return "\n".join(out)
 
 

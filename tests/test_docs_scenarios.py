@@ -45,6 +45,7 @@ def test_worked_example_loads(tmp_path: Path) -> None:
     assert sc.actuator.enforce
     assert len(sc.position_disturbance.components) == 3
     assert sc.comms.active and sc.comms.switching.schedule == ((0.0, 0), (10.0, 1))
+    assert [(f.agent, f.kind, f.fraction) for f in sc.failures] == [(3, "motor_out", 0.3)]
 
 
 def test_minimal_file_gets_the_documented_defaults(tmp_path: Path) -> None:
@@ -67,6 +68,7 @@ def test_minimal_file_gets_the_documented_defaults(tmp_path: Path) -> None:
         for f in dataclasses.fields(cls):
             assert getattr(section, f.name) == f.default, (cls.__name__, f.name)
     assert sc.gains == PRESETS["default"]
+    assert sc.failures == ()
     assert sc.topology.name == "chain"
     assert sc.formation_name == "polygon"
     assert sc.reference == references.Helix()

@@ -18,7 +18,7 @@ ANALYTIC_RTOL = 1e-6  # as tests/test_portable_results.py: the expert on another
 
 def test_one_pair_per_fault_value_and_policy_with_its_comms() -> None:
     jobs = fault_study.jobs(episodes=2)
-    want = sum(len(v) for _, v, _ in fault_study.SWEEPS.values()) * len(fault_study.POLICIES)
+    want = sum(len(v) for v, _, _ in fault_study.SWEEPS.values()) * len(fault_study.POLICIES)
     assert len(jobs) == want
     by = {(j.scenario_label, j.policy_label): j for j in jobs}
     delay = by[("delay=0.05", "expert")].scenario.comms
@@ -27,9 +27,16 @@ def test_one_pair_per_fault_value_and_policy_with_its_comms() -> None:
     leader = by[("leader_loss=0.6", "linear-consensus")].scenario.comms
     assert leader.leader_loss == 0.6 and leader.packet_loss == 0.0
     assert not by[("loss=0", "expert")].scenario.comms.active
+    (motor,) = by[("motor_out=0.3", "expert")].scenario.failures
+    assert (motor.agent, motor.time, motor.kind, motor.fraction) == (2, 10.0, "motor_out", 0.3)
+    assert not by[("motor_out=1", "expert")].scenario.failures
+    (drop,) = by[("drop_out=1", "expert")].scenario.failures
+    assert (drop.agent, drop.kind) == (1, "drop_out")
 
 
-@pytest.mark.parametrize("point", ["loss=0.3", "delay=0.05", "leader_loss=0.9"])
+@pytest.mark.parametrize(
+    "point", ["loss=0.3", "delay=0.05", "leader_loss=0.9", "motor_out=0.2", "drop_out=1"]
+)
 def test_committed_sweep_points_recompute(point: str) -> None:
     rows = json.loads(COMMITTED.read_text("utf-8"))
     fault, value = point.split("=")
@@ -60,7 +67,8 @@ def test_docs_table_shows_every_committed_point() -> None:
 
 
 def test_run_writes_the_rows_and_the_figure(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(fault_study, "SWEEPS", {"loss": (("packet_loss",), (0.5,), "")})
+    sweep = {"loss": ((0.5,), "probability", fault_study.SWEEPS["neighbour_loss"][2])}
+    monkeypatch.setattr(fault_study, "SWEEPS", sweep)
     monkeypatch.setattr(fault_study, "QUICK", {"time": {"duration": 1.0}})
     rows = fault_study.run(tmp_path, episodes=2, quick=True)
     assert [(r["fault"], r["value"], r["policy"]) for r in rows] == [

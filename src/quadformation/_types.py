@@ -45,4 +45,5 @@ P_ARM = 8  # true arm length l (m)
 P_ARM_NOM = 9  # nominal arm length (m)
 P_MOMENT = 10  # true force-to-moment factor c (m)
 P_MOMENT_NOM = 11  # nominal force-to-moment factor (m)
-N_PARAMS = 12
+P_THRUST_CAP = 12  # true largest thrust (N): inf, or a failed motor's cap ([[failures]])
+N_PARAMS = 13

@@ -132,7 +132,8 @@ SUITES: dict[str, list[str]] = {
     "paper": ["paper"],
     # saturation, sensor noise, strong gusts, mass error, a larger team
     "stress": ["saturation", "sensor_noise", "paper_gusts", "mass_error", "hexagon_ring"],
-    # [comms]: lost packets, delays, switching graphs (docs/faults.md)
+    # [comms] and [[failures]]: lost packets, delays, switching graphs, failed drones
+    # (docs/faults.md)
     "faults": [
         "faults_loss",
         "faults_heavy_loss",
@@ -140,6 +141,9 @@ SUITES: dict[str, list[str]] = {
         "faults_jitter",
         "faults_switching",
         "faults_schedule",
+        "faults_motor_out",
+        "faults_drop_out",
+        "faults_lost_leader",
     ],
     "all": list_scenarios(),
 }

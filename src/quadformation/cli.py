@@ -223,7 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser(
         "faults",
-        help="the expert's error against packet loss, delay and leader loss (faults.json/png)",
+        help="the expert's error against packet loss, delay, leader loss and failed drones "
+        "(faults.json/png)",
     )
     f.add_argument(
         "--out", default="results/faults", help="output directory (default: %(default)s)"

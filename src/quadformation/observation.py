@@ -143,6 +143,7 @@ def _observe(
     nsrc,
     nidx,
     lsrc,
+    alive,
     u_real,
     prev,
     absolute,
@@ -152,7 +153,8 @@ def _observe(
     # leader (G, n). Neighbour slot s of agent i reads nsrc[b, nidx[g, i, s], 0:6]
     # (p_j, v_j); agent i's leader terms read lsrc[b, i or 0, 0:6] (χ_d, χ̇_d). Without
     # [comms]: one graph, nsrc = x and nidx = neighbors (the live state), lsrc the
-    # reference (one row).
+    # reference (one row). A neighbour that has left the team (alive[b, j] False,
+    # [[failures]]) is not heard: its slot reads as padded.
     nb, na = x.shape[0], x.shape[1]
     K = neighbors.shape[2]
     A = prev.shape[2]
@@ -184,8 +186,8 @@ def _observe(
                 o[22 + a] = prev[b, i, a]
             for s in range(K):
                 base = base_n + 8 * s
-                if mask[g, i, s]:
-                    j = neighbors[g, i, s]
+                j = neighbors[g, i, s]
+                if mask[g, i, s] and alive[b, j]:
                     yj = nsrc[b, nidx[g, i, s]]
                     o[base] = 1.0
                     o[base + 1] = weights[g, i, s]
@@ -241,9 +243,16 @@ class Observer:
             self._mask, self._leader = comms.mask, comms.leader
             self._source_index = np.ascontiguousarray(comms.source_index)
         self._one_graph: dict[int, np.ndarray] = {}
+        self._everyone: dict[tuple[int, int], np.ndarray] = {}
         self._reference = scenario.reference
         std = layout.noise_std(scenario.sensor_noise)
         self._noise = std if np.any(std > 0) else None
+
+    def _all_alive(self, batch: int, n: int) -> np.ndarray:
+        a = self._everyone.get((batch, n))
+        if a is None:
+            a = self._everyone[(batch, n)] = np.ones((batch, n), dtype=bool)
+        return a
 
     def _graph_zero(self, batch: int) -> np.ndarray:
         g = self._one_graph.get(batch)
@@ -261,13 +270,16 @@ class Observer:
         reference: tuple[FloatArray, FloatArray, FloatArray] | None = None,
         received: Received | None = None,
         ages: tuple[FloatArray, FloatArray] | None = None,
+        alive: np.ndarray | None = None,
     ) -> Float32Array:
         """Observations (B, n, size) float32 for plant state ``x`` at times ``t``; every
         entry finite (a non-finite one, as a diverged plant gives, is 0).
 
         ``reference`` is χ_d(t), χ̇_d(t), χ̈_d(t) if the caller has evaluated it.
         With comms faults, ``received`` is what the receivers hold and ``ages`` the
-        per-slot (B, n, K) and leader (B, n) data ages, s.
+        per-slot (B, n, K) and leader (B, n) data ages, s. ``alive`` (B, n): the agents
+        still in the team ([[failures]]); a departed agent's observation is all 0 and
+        its neighbours no longer hear it. None: everyone.
         """
         pd, vd, ad = self._reference(t) if reference is None else reference
         B = x.shape[0]
@@ -294,6 +306,7 @@ class Observer:
             nsrc,
             self._source_index,
             lsrc,
+            self._all_alive(B, x.shape[1]) if alive is None else alive,
             u_real,
             prev_action,
             self.layout.absolute,
@@ -311,6 +324,8 @@ class Observer:
             # Noise is finite, but float32 can overflow near its limit.
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             self._zero_absent(out)
+        if alive is not None:
+            out[~alive] = 0.0
         return out
 
     def _zero_absent(self, out: Float32Array) -> None:

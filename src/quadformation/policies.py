@@ -51,6 +51,7 @@ class ExpertPolicy:
 
     def __init__(self, env: Any, gains: Gains | None = None) -> None:
         self.core = _core(env)
+        self._env = env
         self._expert = make_expert(self.core, gains)
         self._agents = self.core.scenario.agents
 
@@ -71,14 +72,23 @@ class ExpertPolicy:
         return self._expert(np.asarray(obs, dtype=np.float32))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Actions for the env's live agents (``env.agents``) from a dict of observations.
+
+        With ``[[failures]]`` a departed drone's row is zeros (it is not heard, and
+        the env takes no action for it); otherwise every agent's observation is needed.
+        """
+        live = getattr(self._env, "agents", None)
+        live = list(observations) if live is None else [a for a in live if a in observations]
         missing = [a for a in self._agents if a not in observations]
-        if missing and len(missing) < len(self._agents):
+        if missing and len(missing) < len(self._agents) and not self.core.scenario.failures:
             raise ValueError(f"observations lack agents {missing}; the expert needs every agent")
-        if missing:
+        if not live:
             return {}
-        rows = np.stack([observations[a] for a in self._agents])
+        size = self.core.layout.size
+        rows = np.stack([observations.get(a, np.zeros(size, np.float32)) for a in self._agents])
         acts = self.act(rows)
-        return {a: acts[i] for i, a in enumerate(self._agents)}
+        index = {a: i for i, a in enumerate(self._agents)}
+        return {a: acts[index[a]] for a in live}
 
 
 class HoverPolicy:

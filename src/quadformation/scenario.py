@@ -220,6 +220,26 @@ class Comms:
         )
 
 
+@dataclass(frozen=True)
+class Failure:
+    """One ``[[failures]]`` entry: agent ``agent`` fails at ``time`` s.
+
+    ``kind = "motor_out"``: from then on its thrust is at most ``fraction`` of
+    T_max (the ``[actuator]``'s thrust_max_ratio · m°g), whatever its command;
+    it stays in the team. ``kind = "drop_out"``: it leaves the team. A failed
+    drone that would crash leaves the team instead of ending the episode.
+    """
+
+    agent: int
+    time: float
+    kind: str
+    fraction: float = 0.5
+
+
+FAILURE_KINDS = ("motor_out", "drop_out")
+FAILURE_KEYS = frozenset({"agent", "time", "kind", "fraction"})
+
+
 # A delay of more control periods than this is refused: the receivers keep that
 # many past messages per agent and env.
 MAX_DELAY_PERIODS = 1000
@@ -269,6 +289,7 @@ class Scenario:
     sensor_noise: SensorNoise
     termination: Termination
     comms: Comms
+    failures: tuple[Failure, ...]
     spec: Mapping[str, Any]  # the validated source mapping, for replace() and saving
     # Whether the default expert is expected to solve it (tests hold shipped files to it).
     expert_solves: bool = True
@@ -312,6 +333,7 @@ SECTIONS = {
     "sensor_noise",
     "termination",
     "comms",
+    "failures",
 }
 
 
@@ -497,6 +519,41 @@ def _build_comms(d: Any, n: int, base: topology.Topology, period: float) -> Comm
     )
 
 
+def _build_failures(entries: Any, n: int) -> tuple[Failure, ...]:
+    where = "failures"
+    if not isinstance(entries, list | tuple):
+        raise ValueError(
+            f"{where}={entries!r}: expected a list of tables ([[failures]] entries) "
+            "with keys agent, time, kind (and fraction for motor_out)"
+        )
+    out = []
+    for k, e in enumerate(entries):
+        w = f"{where}[{k}]"
+        e = V.check_table(e, w)
+        _check_keys(e, set(FAILURE_KEYS), w)
+        for key in ("agent", "time", "kind"):
+            if key not in e:
+                raise ValueError(f"{w}: '{key}' is required")
+        kind = V.check_choice(e["kind"], f"{w}.kind", FAILURE_KINDS)
+        if kind == "drop_out" and "fraction" in e:
+            raise ValueError(f"{w}: 'fraction' is for kind 'motor_out' only")
+        out.append(
+            Failure(
+                agent=V.check_int(e["agent"], f"{w}.agent", low=0, high=n - 1),
+                # Past the episode's end is allowed (it never happens): a shortened
+                # duration keeps a scenario file valid.
+                time=_num(e["time"], f"{w}.time", low=0.0, high=V.MAX_DURATION, unit="s"),
+                kind=kind,
+                fraction=_num(e.get("fraction", 0.5), f"{w}.fraction", low=0.0, high=1.0),
+            )
+        )
+    agents = [f.agent for f in out]
+    twice = sorted({a for a in agents if agents.count(a) > 1})
+    if twice:
+        raise ValueError(f"{where}: agent(s) {twice} fail more than once; give one entry each")
+    return tuple(out)
+
+
 def _build_formation(d: Mapping[str, Any], n: int) -> tuple[np.ndarray, str]:
     d = dict(V.check_table(d, "formation"))
     if "offsets" in d:
@@ -573,6 +630,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
 
     topo = _build_topology(spec.get("topology", {"kind": "chain"}), n)
     comms = _build_comms(spec.get("comms", {}), n, topo, time.control_period)
+    failures = _build_failures(spec.get("failures", []), n)
     offsets, formation_name = _build_formation(spec.get("formation", {"kind": "polygon"}), n)
     reference = _build_reference(spec.get("reference", {"kind": "helix"}))
 
@@ -716,6 +774,7 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
         sensor_noise=noise,
         termination=term,
         comms=comms,
+        failures=failures,
         spec=spec,
         expert_solves=expert_solves,
     )

@@ -46,6 +46,7 @@ from ._types import (
     P_MASS_NOM,
     P_MOMENT,
     P_MOMENT_NOM,
+    P_THRUST_CAP,
     STATE_DIM,
     FloatArray,
 )
@@ -139,6 +140,7 @@ def _draw_params(scenario: Scenario, rngs: Sequence[np.random.Generator]) -> Flo
     prm[..., P_J : P_J + 3] = true_j * rel(v.randomize_inertia, (n, 1))
     prm[..., P_ARM] = v.arm_length * rel(v.randomize_arm_length, (n,))
     prm[..., P_MOMENT] = v.moment_factor * rel(v.randomize_moment_factor, (n,))
+    prm[..., P_THRUST_CAP] = np.inf  # no failed motor
     return prm
 
 
@@ -272,7 +274,8 @@ _MASS = _U + 3  # true and nominal mass, 2
 _WU = _MASS + 2  # this substep's commanded angular accelerations l/J·τ, 3
 _FAR = _WU + 3  # 1.0 where the row's RK4 stages turn by more than _vmath.SMALL_TURN
 _SIG = _FAR + 1  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
-N_FIELDS = _SIG + 6  # then the two channels' series states (disturbances.series_start)
+_CAP = _SIG + 6  # a failed motor's thrust cap (N; inf when none)
+N_FIELDS = _CAP + 1  # then the two channels' series states (disturbances.series_start)
 
 
 @inlined
@@ -308,6 +311,7 @@ def _pack(
                 w[(_CMD_TAU + k) * BLOCK + r] = cmd[b, i, 1 + k]
         w[_MASS * BLOCK + r] = prm[P_MASS]
         w[(_MASS + 1) * BLOCK + r] = prm[P_MASS_NOM]
+        w[_CAP * BLOCK + r] = prm[P_THRUST_CAP]
         w[_PEAK_T * BLOCK + r] = 0.0
         w[_PEAK_TAU * BLOCK + r] = 0.0
         for k in range(3):
@@ -346,6 +350,8 @@ def _pack(
         if enforce and (thrust < t_min or thrust > t_max):
             thrust = min(t_max, max(t_min, thrust))
             sat = 1.0
+        # A failed motor's cap (inf when none), whatever the command and the limits.
+        thrust = min(thrust, w[_CAP * BLOCK + r])
         w[_THRUST * BLOCK + r] = thrust
         w[_A_TRUE * BLOCK + r] = thrust / w[_MASS * BLOCK + r]
         w[_A_NOM * BLOCK + r] = thrust / w[(_MASS + 1) * BLOCK + r]
@@ -885,44 +891,81 @@ def step(
 
 
 def _errors_and_crash(
-    x, pd, edges, offsets, tilt_limit, bound, ground, has_ground, e_f, e_c, reason
-):  # pragma: no cover - compiled
+    x, pd, edges, offsets, mean_offset, alive, failed, tilt_limit, bound, ground, has_ground,
+    e_f, e_c, reason, leave,
+):  # pragma: no cover - compiled  # fmt: skip
+    # alive (B, n): agents still in the team (not dropped out); failed (B, n): agents
+    # whose failure spares the team: one that would crash leaves instead (leave).
     nb, na = x.shape[0], x.shape[1]
     cos_tilt_limit = math.cos(min(tilt_limit, math.pi))  # limits >= 180° never trigger
     for b in prange(nb):
+        n_alive = 0
+        for i in range(na):
+            n_alive += 1 if alive[b, i] else 0
         acc = 0.0
         for e in range(edges.shape[0]):
             i, j = edges[e, 0], edges[e, 1]
+            if not (alive[b, i] and alive[b, j]):
+                continue
             for k in range(3):
                 d = (x[b, i, k] - offsets[i, k]) - (x[b, j, k] - offsets[j, k])
                 acc += d * d
         e_f[b] = math.sqrt(acc)
         c0, c1, c2 = 0.0, 0.0, 0.0  # scalars: an array here was one allocation per env
-        for i in range(na):
-            c0 += x[b, i, 0]
-            c1 += x[b, i, 1]
-            c2 += x[b, i, 2]
-        d0, d1, d2 = c0 / na - pd[b, 0], c1 / na - pd[b, 1], c2 / na - pd[b, 2]
+        if n_alive == na:
+            for i in range(na):
+                c0 += x[b, i, 0]
+                c1 += x[b, i, 1]
+                c2 += x[b, i, 2]
+            d0, d1, d2 = c0 / na - pd[b, 0], c1 / na - pd[b, 1], c2 / na - pd[b, 2]
+        else:
+            # The remaining agents' slots: their centroid should be at χ_d plus the
+            # mean of their offsets minus the mean of all (the slots stay put).
+            o0, o1, o2 = 0.0, 0.0, 0.0
+            for i in range(na):
+                if alive[b, i]:
+                    c0 += x[b, i, 0]
+                    c1 += x[b, i, 1]
+                    c2 += x[b, i, 2]
+                    o0 += offsets[i, 0]
+                    o1 += offsets[i, 1]
+                    o2 += offsets[i, 2]
+            m = max(n_alive, 1)
+            d0 = (c0 - o0) / m + mean_offset[0] - pd[b, 0]
+            d1 = (c1 - o1) / m + mean_offset[1] - pd[b, 1]
+            d2 = (c2 - o2) / m + mean_offset[2] - pd[b, 2]
+            if n_alive == 0:
+                d0, d1, d2 = 0.0, 0.0, 0.0
         e_c[b] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         finite = True
-        for i in range(na):
-            for k in range(x.shape[2]):
-                if not math.isfinite(x[b, i, k]):
-                    finite = False
-        if not finite:
-            reason[b] = 1
-            continue
-        # tilt = acos(cφ·cθ) > limit  ⟺  cφ·cθ < cos(limit) (acos decreases): no acos.
         min_cos_tilt, max_dist, min_z = 1.0, 0.0, math.inf
         for i in range(na):
-            min_cos_tilt = min(min_cos_tilt, math.cos(x[b, i, 6]) * math.cos(x[b, i, 7]))
+            leave[b, i] = False
+            if not alive[b, i]:
+                continue
+            fin = True
+            for k in range(x.shape[2]):
+                if not math.isfinite(x[b, i, k]):
+                    fin = False
+            # tilt = acos(cφ·cθ) > limit  ⟺  cφ·cθ < cos(limit) (acos decreases): no acos.
+            ct = math.cos(x[b, i, 6]) * math.cos(x[b, i, 7])
             dd = 0.0
             for k in range(3):
                 dk = x[b, i, k] - pd[b, k]
                 dd += dk * dk
-            max_dist = max(max_dist, math.sqrt(dd))
-            min_z = min(min_z, x[b, i, 2])
-        if min_cos_tilt < cos_tilt_limit:
+            dist = math.sqrt(dd)
+            z = x[b, i, 2]
+            if failed[b, i]:
+                if not fin or ct < cos_tilt_limit or dist > bound or (has_ground and z < ground):
+                    leave[b, i] = True
+                continue
+            finite = finite and fin
+            min_cos_tilt = min(min_cos_tilt, ct)
+            max_dist = max(max_dist, dist)
+            min_z = min(min_z, z)
+        if not finite:
+            reason[b] = 1
+        elif min_cos_tilt < cos_tilt_limit:
             reason[b] = 2
         elif max_dist > bound:
             reason[b] = 3
@@ -942,6 +985,9 @@ def assess(
     scenario: Scenario,
     reference_position: FloatArray | None = None,
     edges: np.ndarray | None = None,
+    alive: np.ndarray | None = None,
+    failed: np.ndarray | None = None,
+    leave: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Team errors and crash codes of every env in one compiled pass.
 
@@ -952,20 +998,36 @@ def assess(
     ``bound_radius`` from χ_d), 4 (below ``ground_height``). The O(n²)
     collision check is not done here. ``reference_position`` (B, 3) and
     ``edges`` (E, 2) may be passed to avoid recomputing them.
+
+    With ``[[failures]]``: ``alive`` (B, n) bool leaves dropped-out agents out of
+    the errors (edges between remaining agents; their centroid against χ_d plus
+    their mean offset minus the team's) and the checks; an agent of ``failed``
+    (B, n) that would crash sets its entry of ``leave`` (B, n, written) instead of
+    the env's reason. None: every agent alive, none failed.
     """
     if reference_position is None:
         reference_position = scenario.reference(state.t)[0]
     if edges is None:
         edges = scenario.topology.edges()
     term = scenario.termination
-    nb = state.batch
+    nb, na = state.batch, scenario.n_agents
     e_f, e_c = np.empty(nb), np.empty(nb)
     reason = np.zeros(nb, dtype=np.int64)
+    if alive is None:
+        alive = np.ones((nb, na), dtype=bool)
+    if failed is None:
+        failed = np.zeros((nb, na), dtype=bool)
+    if leave is None:
+        leave = np.zeros((nb, na), dtype=bool)
+    offsets = np.ascontiguousarray(scenario.offsets, dtype=np.float64)
     _ERRORS_AND_CRASH[nb >= PARALLEL_BATCH](
         state.x,
         np.ascontiguousarray(reference_position, dtype=np.float64),
         np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2),
-        np.ascontiguousarray(scenario.offsets, dtype=np.float64),
+        offsets,
+        offsets.mean(axis=0),
+        alive,
+        failed,
         float(np.deg2rad(term.tilt_limit_deg)),
         float(term.bound_radius),
         0.0 if term.ground_height is None else float(term.ground_height),
@@ -973,6 +1035,7 @@ def assess(
         e_f,
         e_c,
         reason,
+        leave,
     )
     return e_f, e_c, reason
 

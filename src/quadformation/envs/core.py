@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from .. import world
-from .._types import Float32Array, FloatArray
+from .._types import P_THRUST_CAP, Float32Array, FloatArray
 from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, as_real_array, check_actions
 from ..codes import CRASH_REASONS as CRASH_REASONS  # re-exported: names of the codes
 from ..codes import CrashCode
@@ -200,6 +200,9 @@ class FormationCore:
         )
         self._edges = scenario.topology.edges()
         self.error_caps = error_caps(scenario, self._edges)
+        # [[failures]]: who is still in the team and who has failed (FAILED_* codes).
+        self.alive = np.ones((batch, self.n_agents), dtype=bool)
+        self.failed = np.zeros((batch, self.n_agents), dtype=np.int64)
         self.rngs = world.generators(None, batch)
         self.state: world.WorldState | None = None
         self.prev_action = np.zeros((batch, self.n_agents, self.actions.dim), dtype=np.float32)
@@ -216,6 +219,8 @@ class FormationCore:
             self.seed(seed)
         self.state = world.reset(self.scenario, self.rngs)
         self.prev_action[:] = 0.0
+        self.alive[:] = True
+        self.failed[:] = 0
         if self.comms_model is not None:
             self.comms = CommsState(self.comms_model, self.batch)
             self._reset_comms(np.arange(self.batch))
@@ -225,6 +230,8 @@ class FormationCore:
         """Reset the envs ``rows`` in place (auto-reset of vector envs)."""
         world.reset_rows(self._require(), self.scenario, rows, self.rngs)
         self.prev_action[rows] = 0.0
+        self.alive[rows] = True
+        self.failed[rows] = 0
         if self.comms is not None:
             self._reset_comms(np.asarray(rows))
 
@@ -250,8 +257,9 @@ class FormationCore:
             _, age, _, lead_age = self.comms.slot_view()
             ages = (age, lead_age)
         if rows is None:
+            alive = self.alive if self.scenario.failures else None
             obs = self.observer(
-                s.x, s.t, s.u_real, self.prev_action, self.rngs, reference, received, ages
+                s.x, s.t, s.u_real, self.prev_action, self.rngs, reference, received, ages, alive
             )
         else:
             rngs = [self.rngs[r] for r in rows]
@@ -266,6 +274,7 @@ class FormationCore:
                 None,
                 received,
                 ages,
+                self.alive[rows] if self.scenario.failures else None,
             )
         return obs  # finite: the observer gives 0 for a diverged plant's entries
 
@@ -308,6 +317,11 @@ class FormationCore:
         s = self._require()
         a = np.asarray(actions) if checked else self.check_actions_array(actions)
         command = self.actions.to_physical(a)
+        failures = bool(self.scenario.failures)
+        if failures:
+            self._apply_failures()
+            gone = ~self.alive
+            frozen = s.x[gone]  # a departed drone stays where it left
         world.step(
             s,
             self.scenario,
@@ -322,14 +336,22 @@ class FormationCore:
         if self.comms is not None:
             leader = np.concatenate([reference[0], reference[1]], axis=1)
             self.comms.advance(s.steps, s.x, leader, s.t, self.rngs)
-        e_f, e_c, code = world.assess(s, self.scenario, reference[0], self._edges)
+        if failures:
+            s.x[gone] = frozen
+            e_f, e_c, code = self._assess_with_failures(reference[0])
+        else:
+            e_f, e_c, code = world.assess(s, self.scenario, reference[0], self._edges)
         if self.scenario.termination.collision_radius is not None:
             code = np.where(code == 0, self._collisions(), code)
         terminated = code > 0
         truncated = (s.steps >= self.max_cycles) & ~terminated
+        if failures:  # no drone left: the episode cannot go on
+            truncated |= ~self.alive.any(axis=1) & ~terminated
         cap_f, cap_c = self.error_caps
         r_f, r_c = _capped(e_f, cap_f, terminated), _capped(e_c, cap_c, terminated)
         rewards = self.reward(r_f, r_c, a, terminated)
+        if failures:
+            rewards = np.where(self.alive, rewards, 0.0)  # a departed drone earns nothing
         info = {
             "formation_error": r_f,
             "centroid_error": r_c,
@@ -340,7 +362,43 @@ class FormationCore:
         }
         if self.comms is not None:
             info.update(self.comms_info())
+        if failures:
+            info.update(self.failure_info())
         return self.observe(reference=reference), rewards, terminated, truncated, info
+
+    # -- failures ----------------------------------------------------------------------------
+    def _apply_failures(self) -> None:
+        """Fail the agents whose failure time has come (before this period's step)."""
+        s = self._require()
+        tol = 1e-9 * self.scenario.time.control_period
+        for f in self.scenario.failures:
+            hit = (s.t + tol >= f.time) & (self.failed[:, f.agent] == 0) & self.alive[:, f.agent]
+            if not hit.any():
+                continue
+            if f.kind == "motor_out":
+                self.failed[hit, f.agent] = FAILED_MOTOR_OUT
+                s.params[hit, f.agent, P_THRUST_CAP] = f.fraction * self.scenario.thrust_max
+            else:
+                self.failed[hit, f.agent] = FAILED_DROP_OUT
+                self.alive[hit, f.agent] = False
+
+    def _assess_with_failures(self, reference_position: np.ndarray) -> tuple:
+        """Errors and crash codes over the agents still in the team; a failed agent that
+        would crash leaves the team (and the errors are taken again without it)."""
+        s = self._require()
+        leave = np.zeros_like(self.alive)
+        spared = self.alive & (self.failed > 0)
+        args = (s, self.scenario, reference_position, self._edges)
+        e_f, e_c, code = world.assess(*args, self.alive, spared, leave)
+        if leave.any():
+            self.alive &= ~leave
+            e_f, e_c, code = world.assess(*args, self.alive, spared & self.alive, leave)
+        return e_f, e_c, code
+
+    def failure_info(self) -> dict[str, np.ndarray]:
+        """With ``[[failures]]``: ``alive`` (B, n) bool (still in the team) and
+        ``failed`` (B, n) int64 (0 none, 1 motor_out, 2 drop_out)."""
+        return {"alive": self.alive.copy(), "failed": self.failed.copy()}
 
     def comms_info(self) -> dict[str, np.ndarray]:
         """With comms faults: ``link_up`` (B, n, K) bool (slot k delivered in the last
@@ -364,7 +422,10 @@ class FormationCore:
         with np.errstate(invalid="ignore", over="ignore"):
             rel = s.x[..., 0:3] - self.scenario.offsets
             d = rel[:, :, None, :] - rel[:, topo.neighbors, :]
-            sq = np.einsum("bikc,bikc->bik", d, d) * topo.mask
+            heard = topo.mask
+            if self.scenario.failures:  # departed neighbours are out of the formation
+                heard = heard & self.alive[:, topo.neighbors]
+            sq = np.einsum("bikc,bikc->bik", d, d) * heard
             e_i = np.sqrt(sq.sum(axis=-1))
             pd, _, _ = self.scenario.reference(s.t)
             e_l = rel + self.scenario.offsets.mean(axis=0) - pd[:, None, :]
@@ -410,6 +471,9 @@ class FormationCore:
         gap = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
         idx = np.arange(self.n_agents)
         gap[:, idx, idx] = np.inf
+        if self.scenario.failures:  # departed drones are out of the way
+            gone = ~self.alive
+            gap[gone[:, :, None] | gone[:, None, :]] = np.inf
         return np.where(gap.min(axis=(1, 2)) < radius, int(CrashCode.COLLISION), 0)
 
     def global_state(self) -> Float32Array:
@@ -429,6 +493,11 @@ class FormationCore:
         if not np.isfinite(out).all():
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out
+
+
+#: ``failed`` codes of :meth:`FormationCore.failure_info`.
+FAILED_MOTOR_OUT = 1
+FAILED_DROP_OUT = 2
 
 
 def error_caps(scenario: Scenario, edges: np.ndarray | None = None) -> tuple[float, float]:

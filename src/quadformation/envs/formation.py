@@ -109,6 +109,9 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     ``[comms]`` section, also ``link_up`` ((K,) bool: the slot's link delivered in
     the last period), ``data_age`` ((K,) float64, s), ``leader_up`` (bool),
     ``leader_data_age`` (float64, s) and ``graph`` (int64, the graph in force).
+    With ``[[failures]]``, also ``alive`` (bool) and ``failed`` (int64: 0 none, 1
+    motor_out, 2 drop_out); a drone that leaves the team is terminated alone and
+    leaves ``agents``, the others fly on.
 
     ## Arguments
     scenario: preset or file name, path, or ``Scenario`` (default ``"paper"``).
@@ -234,11 +237,15 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         done_t, done_tr = bool(term[0]), bool(trunc[0])
         observations = self._pack(obs)
         rewards = {a: float(rew[0, self._index[a]]) for a in self.agents}
-        terminations = {a: done_t for a in self.agents}
+        # A drone that leaves the team ([[failures]]) terminates alone; the rest fly on.
+        alive = self.core.alive[0]
+        terminations = {a: done_t or not alive[self._index[a]] for a in self.agents}
         truncations = {a: done_tr for a in self.agents}
         infos = self._infos(info)
         if done_t or done_tr:
             self.agents = []
+        else:
+            self.agents = [a for a in self.agents if alive[self._index[a]]]
         self._render_update()
         return observations, rewards, terminations, truncations, infos
 
@@ -250,15 +257,16 @@ class FormationEnv(RenderingMixin, ParallelEnv):
                 f"{self.core.actions.dim} numbers each, got {type(actions).__name__}"
             )
         missing = [a for a in self.agents if a not in actions]
-        extra = [a for a in actions if a not in self._index]
+        extra = [a for a in actions if a not in self.agents]
         if missing or extra:
             raise ValueError(
                 f"actions must have exactly the live agents {self.agents}; "
-                f"missing {missing}, unknown {extra}"
+                f"missing {missing}, unknown or departed {extra}"
             )
         dim = self.core.actions.dim
-        batch = np.empty((1, len(self.possible_agents), dim), dtype=np.float64)
-        for a in self.possible_agents:
+        # A departed drone's row (frozen, its action unused) holds zeros.
+        batch = np.zeros((1, len(self.possible_agents), dim), dtype=np.float64)
+        for a in self.agents:
             v = actions[a]
             if type(v) is not np.ndarray or v.dtype.kind not in "fiu":
                 v = as_real_array(v, f"actions[{a!r}]")
@@ -299,6 +307,10 @@ class FormationEnv(RenderingMixin, ParallelEnv):
                 "saturated": saturated[i],  # np.bool_
                 "crash_code": code,
             }
+            if self.scenario.failures:
+                out[a].update(
+                    alive=self.core.alive[0, i].copy(), failed=self.core.failed[0, i].copy()
+                )
             if comms is not None:
                 out[a].update(
                     link_up=comms["link_up"][0, i],

@@ -92,6 +92,8 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
         }
         if self.core.comms is not None:  # the one env's comms entries: (n, K), (n,), ()
             info.update({k: v[0] for k, v in self.core.comms_info().items()})
+        if self.scenario.failures:  # alive, failed: (n,)
+            info.update({k: v[0] for k, v in self.core.failure_info().items()})
         return info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

@@ -95,6 +95,11 @@ class FormationTorchRLEnv(EnvBase):
                 leader_data_age=Unbounded(shape=(B, n), dtype=torch.float32, device=dev),
                 graph=Categorical(n=model.n_graphs, shape=(B, n), dtype=torch.int64, device=dev),
             )
+        if core.scenario.failures:
+            entries.update(
+                alive=flags(B, n),
+                failed=Categorical(n=3, shape=(B, n), dtype=torch.int64, device=dev),
+            )
         info = Composite(entries, shape=(B, n), device=dev)
         self.observation_spec = Composite(
             {
@@ -219,13 +224,18 @@ class FormationTorchRLEnv(EnvBase):
 
     # -- numpy -> tensordict -----------------------------------------------------------------
     def _comms_tensors(self) -> dict[str, torch.Tensor]:
-        """The comms infos of the core's current state (none without [comms])."""
+        """The comms and failure infos of the core's current state (none without
+        [comms] and [[failures]])."""
         core = self.core
+        out: dict[str, torch.Tensor] = {}
+        if core.scenario.failures:
+            out.update({k: torch.from_numpy(v) for k, v in core.failure_info().items()})
         if core.comms is None:
-            return {}
+            return out
         c = core.comms_info()
         n = self.n_agents
         return {
+            **out,
             "link_up": torch.from_numpy(c["link_up"]),
             "data_age": torch.from_numpy(c["data_age"].astype(np.float32)),
             "leader_up": torch.from_numpy(c["leader_up"]),

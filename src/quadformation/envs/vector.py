@@ -134,6 +134,8 @@ class FormationVectorEnv(VectorEnv):
         }
         if self.core.comms is not None:
             values.update(self.core.comms_info())
+        if self.core.scenario.failures:
+            values.update(self.core.failure_info())
         for key, value in values.items():
             infos[key] = value.copy()
             infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
