@@ -8,6 +8,7 @@ nav:
   - Install: install.md
   - Environment (formation_v0): env.md
   - TorchRL (batched env): torchrl.md
+  - BenchMARL (task family): benchmarl.md
   - Stable-Baselines3 and SuperSuit: sb3.md
   - Ray (benchmarks on a cluster): ray.md
   - Scenarios: scenarios.md

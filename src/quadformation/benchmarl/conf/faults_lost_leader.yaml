@@ -1,0 +1,15 @@
+# quadformation/faults_lost_leader: Paper setup; agent 0, the only agent with a leader link, leaves at 10 s: the others keep their formation but no longer hear the reference, and drift.
+# The keyword arguments of quadformation.make_torchrl_env (docs/env.md, docs/benchmarl.md).
+scenario: faults_lost_leader
+# Episode length in control steps (30 s at 100 Hz, the scenario's own); also the
+# evaluation horizon. null: the scenario's duration / control period.
+max_cycles: 3000
+action_mode: acceleration
+inner_loop: finite_time
+reward_mode: team
+formation_weight: 1.0
+centroid_weight: 1.0
+effort_weight: 0.0
+crash_penalty: 10.0
+absolute_observations: false
+acceleration_scale: 40.0

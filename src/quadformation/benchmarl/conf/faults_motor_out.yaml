@@ -1,0 +1,15 @@
+# quadformation/faults_motor_out: Paper setup; at 10 s agent 2's thrust is capped at 20 % of T_max, below hover: it falls, leaves the team when it reaches the ground (5 m below the start), and the other two fly on.
+# The keyword arguments of quadformation.make_torchrl_env (docs/env.md, docs/benchmarl.md).
+scenario: faults_motor_out
+# Episode length in control steps (30 s at 100 Hz, the scenario's own); also the
+# evaluation horizon. null: the scenario's duration / control period.
+max_cycles: 3000
+action_mode: acceleration
+inner_loop: finite_time
+reward_mode: team
+formation_weight: 1.0
+centroid_weight: 1.0
+effort_weight: 0.0
+crash_penalty: 10.0
+absolute_observations: false
+acceleration_scale: 40.0

@@ -1,0 +1,15 @@
+# quadformation/hexagon_ring: 6 quadrotors on a ring graph holding a hexagon around a circle.
+# The keyword arguments of quadformation.make_torchrl_env (docs/env.md, docs/benchmarl.md).
+scenario: hexagon_ring
+# Episode length in control steps (30 s at 100 Hz, the scenario's own); also the
+# evaluation horizon. null: the scenario's duration / control period.
+max_cycles: 3000
+action_mode: acceleration
+inner_loop: finite_time
+reward_mode: team
+formation_weight: 1.0
+centroid_weight: 1.0
+effort_weight: 0.0
+crash_penalty: 10.0
+absolute_observations: false
+acceleration_scale: 40.0
