@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import sys
@@ -184,8 +185,8 @@ def test_crashed_episode_is_frozen_and_others_unaffected() -> None:
 
 
 def test_min_separation_uses_edges_for_large_teams() -> None:
-    assert bm.PAIRWISE_MAX_AGENTS == 20
     core = make_core("random_50", 1, time={"duration": 0.02})
+    assert core.n_agents > bm.PAIRWISE_MAX_AGENTS  # the edges rule applies here
     ep = bm.run_episodes(bm.resolve_policy("hover", core), core, seed=0).episodes[0]
     p = core.state.x[0, :, 0:3]  # after 2 hover steps, near the initial positions
     e = core.scenario.topology.edges()
@@ -319,14 +320,15 @@ def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
         bm.resolve_policy(bad, star)
 
 
-def test_weights_path() -> None:
-    for name in bm.LEARNED_POLICIES:
-        try:
-            p = bm.weights_path(name)
-        except FileNotFoundError as exc:
-            assert bm.LEARNED_POLICIES[name] in str(exc) and "train_residual.py" in str(exc)
-        else:
-            assert p.is_file() and p.name == bm.LEARNED_POLICIES[name]
+def test_weights_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The shipped weights are in the checkout and in the wheel.
+    for name, file in bm.LEARNED_POLICIES.items():
+        p = bm.weights_path(name)
+        assert p.is_file() and p.name == file
+    # A registered model whose file is missing says how to make it.
+    monkeypatch.setitem(bm.LEARNED_POLICIES, "ghost-ppo", "ghost.zip")
+    with pytest.raises(FileNotFoundError, match=r"ghost\.zip.*train_residual\.py"):
+        bm.weights_path("ghost-ppo")
     with pytest.raises(ValueError, match="'expert'"):
         bm.weights_path("expert")
 
@@ -349,8 +351,19 @@ def test_summarize_and_t_quantiles(monkeypatch: pytest.MonkeyPatch) -> None:
     assert s["ci95"] == pytest.approx([2.0 - half, 2.0 + half], rel=1e-6)
     assert bm.summarize([None]) == {"mean": None, "ci95": [None, None]}
     assert bm.summarize([5.0]) == {"mean": 5.0, "ci95": [5.0, 5.0]}
-    with_scipy = [bm.t_quantile_975(df) for df in (1, 7, 30)]
+    # Closed forms: df = 1 is Cauchy, t = tan(π(p − 1/2)); df = 2, t = (2p − 1)/√(2p(1 − p)).
+    p = 0.975
+    closed = {1: math.tan(math.pi * (p - 0.5)), 2: (2 * p - 1) / math.sqrt(2 * p * (1 - p))}
+    try:
+        from scipy.stats import t as student_t
+    except ImportError:
+        student_t = None
     monkeypatch.setitem(sys.modules, "scipy", None)  # import fails: the table
-    table = [bm.t_quantile_975(df) for df in (1, 7, 30)]
-    assert table == pytest.approx(with_scipy, rel=1e-6)
-    assert bm.t_quantile_975(31) == 1.96
+    for df, want in closed.items():
+        assert bm.t_quantile_975(df) == pytest.approx(want, rel=1e-6)
+    table = [bm.t_quantile_975(df) for df in range(1, 31)]
+    assert all(a > b for a, b in itertools.pairwise(table))  # falls with df
+    assert table[-1] > 1.96 and bm.t_quantile_975(31) == 1.96
+    if student_t is not None:
+        want = [float(student_t.ppf(p, df)) for df in range(1, 31)]
+        assert table == pytest.approx(want, rel=1e-6)

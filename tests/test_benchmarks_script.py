@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import os
 import subprocess
 import sys
@@ -65,9 +66,14 @@ def test_quick_run_with_peers(tmp_path: Path) -> None:
     _needs("mpe2.simple_spread_v3", "vmas", "stable_baselines3", "matplotlib")
     res = _run(tmp_path)
     assert res["peers_skipped"] == {}
-    assert res["pz"]["ratio"] > 0
-    assert res["batched"]["ratio_core"] > 0
-    assert res["batched"]["ratio_sb3"] > 0
+    # Each ratio is its two measured rates' (no timing goal is asserted: the
+    # numbers are the script's to report, and a loaded CI machine would fail it).
+    pz, b = res["pz"], res["batched"]
+    assert pz["ratio"] == pytest.approx(pz["qf_env_steps_per_s"] / pz["mpe_env_steps_per_s"])
+    for key in ("core", "gym", "sb3"):
+        rate = b[f"{key}_agent_steps_per_s"]
+        assert rate > 0 and math.isfinite(rate)
+        assert b[f"ratio_{key}"] == pytest.approx(rate / b["vmas_agent_steps_per_s"])
     assert res["batched"]["ratio_gym"] > 0
     assert "MPE2 simple_spread_v3: " in res["table"]
     assert "same run" in res["table"]

@@ -87,7 +87,11 @@ def _run(spec: dict[str, Any], mode: str, seed: int, batch: int = 2) -> world.Wo
     hover = world.hover_command(sc, batch, mode)
     for _ in range(sc.time.max_cycles):
         if mode == "thrust_torque":
-            cmd = hover
+            # Thrust from 0 to 3x hover and torques up to ±0.1 N·m: past the limits
+            # of test_enforced_limits_are_never_exceeded (2x hover, 0.05 N·m).
+            cmd = hover.copy()
+            cmd[..., 0] *= cmd_rng.uniform(0.0, 3.0, size=(batch, sc.n_agents))
+            cmd[..., 1:] = cmd_rng.uniform(-0.1, 0.1, size=(batch, sc.n_agents, 3))
         else:
             cmd = cmd_rng.uniform(-U_MAX, U_MAX, size=(batch, sc.n_agents, 3))
         world.step(s, sc, cmd, mode=mode, rngs=rngs)
@@ -108,10 +112,14 @@ def test_bounded_commands_keep_the_state_finite(spec: dict[str, Any], mode: str,
 
 
 @SETTINGS
-@given(spec=scenarios(), seed=st.integers(0, 2**16))
-def test_enforced_limits_are_never_exceeded(spec: dict[str, Any], seed: int) -> None:
+@given(
+    spec=scenarios(),
+    mode=st.sampled_from(["acceleration", "thrust_torque"]),
+    seed=st.integers(0, 2**16),
+)
+def test_enforced_limits_are_never_exceeded(spec: dict[str, Any], mode: str, seed: int) -> None:
     spec["actuator"] = {"enforce": True, "thrust_max_ratio": 2.0, "torque_max": 0.05}
-    s = _run(spec, "acceleration", seed)
+    s = _run(spec, mode, seed)
     sc = Scenario.from_dict(spec)
     assert np.all(s.peak[..., 0] <= sc.thrust_max)
     assert np.all(s.peak[..., 1] <= 0.05)

@@ -266,3 +266,16 @@ def test_each_mode_and_levant_have_their_own_compiled_kernel() -> None:
     gains[6] = 7.0
     with pytest.raises(ValueError, match=r"gains\[6\] \(derivative source code\) is 7\.0; exp"):
         world.step_kernel("acceleration", gains, threaded=False)
+
+
+def test_step_without_generators_refuses_a_scenario_with_gusts() -> None:
+    sc = load_scenario("paper_gusts")
+    s = world.reset(sc, world.generators(0, 1))
+    gusts = s.pos_dist.gust_state.copy()
+    cmd = np.zeros((1, sc.n_agents, 3))
+    with pytest.raises(ValueError, match="this scenario has gusts: pass rngs"):
+        world.step(s, sc, cmd)
+    np.testing.assert_array_equal(s.pos_dist.gust_state, gusts)
+    assert s.steps[0] == 0  # nothing moved
+    world.step(s, sc, cmd, rngs=world.generators(0, 1))
+    assert not np.array_equal(s.pos_dist.gust_state, gusts)

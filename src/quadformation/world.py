@@ -875,9 +875,14 @@ def step(
         gains: packed attitude gains (``Gains.attitude_array()``); default: the
             scenario's.
         limits: packed actuator limits (:func:`limits_array`); default: the scenario's.
-        rngs: one generator per env advancing the gust processes (needed only if
-            the scenario has gusts).
+        rngs: one generator per env advancing the gust processes: required if the
+            scenario has gusts (without them the gusts would freeze), unused otherwise.
     """
+    if rngs is None and (state.pos_dist.gust_tau.size or state.att_dist.gust_tau.size):
+        raise ValueError(
+            "this scenario has gusts: pass rngs, one generator per env "
+            "(world.generators(seed, batch)); without them the gusts would not move"
+        )
     if gains is None:
         gains = scenario.gains.attitude_array()
     kernel = step_kernel(mode, gains, state.batch >= PARALLEL_BATCH)
