@@ -279,3 +279,31 @@ def test_step_without_generators_refuses_a_scenario_with_gusts() -> None:
     assert s.steps[0] == 0  # nothing moved
     world.step(s, sc, cmd, rngs=world.generators(0, 1))
     assert not np.array_equal(s.pos_dist.gust_state, gusts)
+
+
+def test_the_ideal_inner_loop_has_no_tilt_crash() -> None:
+    from quadformation.envs.core import build_core
+
+    sc = load_scenario("paper")
+    for inner_loop, code in (("finite_time", 2), ("ideal", 0)):
+        core = build_core(sc, 1, inner_loop=inner_loop)
+        core.reset(seed=0)
+        core.state.x[0, 1, 6] = np.deg2rad(89.0)  # rolled past the 85° limit
+        assert core.crash_code()[0] == code, inner_loop
+    s = world.reset(sc, world.generators(0, 1))
+    s.x[0, 1, 7] = np.deg2rad(120.0)
+    assert world.assess(s, sc)[2][0] == 2
+    assert world.assess(s, sc, check_tilt=False)[2][0] == 0
+
+
+def test_simulate_takes_the_action_box() -> None:
+    import quadformation as qf
+
+    far = {"initial": {"positions": [[-60.0, 50.0, 0.0], [40.0, -40.0, 0.0], [20.0, 30.0, 0.0]]}}
+    sc = load_scenario("paper", **far)
+    small = qf.simulate(sc, duration=0.05)
+    big = qf.simulate(sc, duration=0.05, acceleration_scale=400.0)
+    assert big.config["acceleration_scale"] == 400.0
+    # At 40 m/s² per axis the expert's first command is clipped; at 400 it is not.
+    assert small.metrics()["action_clipped_fraction"] > 0
+    assert big.metrics()["action_clipped_fraction"] == 0

@@ -218,17 +218,23 @@ _OBSERVE = serial_and_threaded(_observe)
 
 
 class Observer:
-    """Builds observations for a scenario and layout (a new float32 array per call).
+    """Builds observations for a scenario and layout (a new array per call, float32 by
+    default; ``dtype=np.float64`` keeps the values as computed, for control studies).
 
     ``comms``: the scenario's :class:`~quadformation.comms.CommsModel` when it has
     communication faults (then every call passes what the receivers hold).
     """
 
     def __init__(
-        self, scenario: Scenario, layout: ObsLayout, comms: CommsModel | None = None
+        self,
+        scenario: Scenario,
+        layout: ObsLayout,
+        comms: CommsModel | None = None,
+        dtype: type = np.float32,
     ) -> None:
         topo = scenario.topology
         self.layout = layout
+        self.dtype = np.dtype(dtype)
         self.comms = comms
         self._offsets = np.ascontiguousarray(scenario.offsets, dtype=np.float64)
         self._mean_offset = self._offsets.mean(axis=0)
@@ -283,7 +289,7 @@ class Observer:
         """
         pd, vd, ad = self._reference(t) if reference is None else reference
         B = x.shape[0]
-        out = np.empty((*x.shape[:2], self.layout.size), dtype=np.float32)
+        out = np.empty((*x.shape[:2], self.layout.size), dtype=self.dtype)
         if self.comms is None:
             graph, nsrc = self._graph_zero(B), x
             lsrc = np.concatenate([pd, vd], axis=1)[:, None, :]
@@ -320,7 +326,7 @@ class Observer:
             if rngs is None:
                 raise ValueError("this scenario has sensor noise: pass the envs' generators")
             draws = np.stack([rng.standard_normal(out.shape[1:]) for rng in rngs])
-            out += (self._noise * draws).astype(np.float32)
+            out += (self._noise * draws).astype(self.dtype)
             # Noise is finite, but float32 can overflow near its limit.
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             self._zero_absent(out)

@@ -68,8 +68,9 @@ class ExpertPolicy:
         self._expert.reset(rows)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (R, A) float32 for observations (R, obs_dim)."""
-        return self._expert(np.asarray(obs, dtype=np.float32))
+        """Actions (R, A) float32 for observations (R, obs_dim) (float64 ones stay float64)."""
+        obs = np.asarray(obs)
+        return self._expert(obs if obs.dtype == np.float64 else obs.astype(np.float32))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions for the env's live agents (``env.agents``) from a dict of observations.

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import metrics
 from ._types import FloatArray
+from .actions import DEFAULT_ACCELERATION_SCALE
 from .codes import CRASH_REASONS
 from .control.expert import ExpertCore
 from .control.gains import Gains, get_gains
@@ -150,6 +151,8 @@ def simulate(
     gains: str | Gains | None = None,
     derivative: str | None = None,
     action_mode: str = "acceleration",
+    acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
+    observation_dtype: str = "float32",
     control_period: float | None = None,
     physics_step: float | None = None,
     duration: float | None = None,
@@ -169,6 +172,11 @@ def simulate(
         action_mode: ``"acceleration"`` (the world runs the attitude loop at the
             physics rate) or ``"thrust_torque"`` (the expert runs both loops at the
             control period).
+        acceleration_scale: m/s² per unit action in acceleration mode, the box the
+            expert's virtual control u is clipped to per axis (default 40, the
+            env's); raise it for starts far enough that the first commands clip.
+        observation_dtype: ``"float32"`` (the env's default) or ``"float64"``: the
+            expert's observers then integrate the observations as computed.
         control_period: override of the scenario's control period (s).
         physics_step: override of the scenario's physics step (s).
         duration: override of the scenario's duration (s).
@@ -193,7 +201,14 @@ def simulate(
     ctrl = {"gains": "default", **g.as_dict()}
     sc = sc.replace(time=time, controller=ctrl)
     _check_log_size(sc)
-    core = FormationCore(sc, 1, action_mode=action_mode, inner_loop=PLANTS[plant])
+    core = FormationCore(
+        sc,
+        1,
+        action_mode=action_mode,
+        inner_loop=PLANTS[plant],
+        acceleration_scale=acceleration_scale,
+        observation_dtype=observation_dtype,
+    )
     n = sc.n_agents
     if policy == "expert":
         expert = make_expert(core)
@@ -281,6 +296,8 @@ def simulate(
             "plant": plant,
             "gains": g.as_dict(),
             "action_mode": action_mode,
+            "acceleration_scale": acceleration_scale,
+            "observation_dtype": observation_dtype,
             "control_period": sc.time.control_period,
             "physics_step": sc.time.physics_step,
             "duration": sc.time.duration,

@@ -993,6 +993,7 @@ def assess(
     alive: np.ndarray | None = None,
     failed: np.ndarray | None = None,
     leave: np.ndarray | None = None,
+    check_tilt: bool = True,
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Team errors and crash codes of every env in one compiled pass.
 
@@ -1009,6 +1010,9 @@ def assess(
     their mean offset minus the team's) and the checks; an agent of ``failed``
     (B, n) that would crash sets its entry of ``leave`` (B, n, written) instead of
     the env's reason. None: every agent alive, none failed.
+
+    ``check_tilt=False`` skips the tilt check (the ideal inner loop, where the
+    attitude is not flown and a tilt means nothing).
     """
     if reference_position is None:
         reference_position = scenario.reference(state.t)[0]
@@ -1033,7 +1037,7 @@ def assess(
         offsets.mean(axis=0),
         alive,
         failed,
-        float(np.deg2rad(term.tilt_limit_deg)),
+        float(np.deg2rad(term.tilt_limit_deg)) if check_tilt else math.inf,
         float(term.bound_radius),
         0.0 if term.ground_height is None else float(term.ground_height),
         term.ground_height is not None,

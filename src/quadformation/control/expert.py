@@ -180,8 +180,10 @@ class ExpertCore:
             self._state[rows] = 0.0
 
     def __call__(self, obs: Float32Array) -> Float32Array:
-        """Actions (R, A) float32 for observations (R, size)."""
-        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        """Actions (R, A) float32 for observations (R, size), float32 or float64 (kept
+        in float64: the observers then integrate the values the env computed)."""
+        dtype = np.float64 if np.asarray(obs).dtype == np.float64 else np.float32
+        obs = np.ascontiguousarray(obs, dtype=dtype)
         rows = obs.shape[0]
         if self._state.shape[0] != rows:
             if self._state.shape[0] != 0:

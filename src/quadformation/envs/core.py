@@ -161,6 +161,7 @@ class FormationCore:
         reward: RewardConfig | None = None,
         absolute_observations: bool = False,
         max_cycles: int | np.ndarray | None = None,
+        observation_dtype: str = "float32",
     ) -> None:
         if not is_whole_number(batch) or batch < 1:
             raise ValueError(f"num_envs={batch!r}: expected a whole number >= 1")
@@ -168,6 +169,13 @@ class FormationCore:
             raise ValueError(
                 f"absolute_observations={absolute_observations!r}: expected True or False"
             )
+        if not isinstance(observation_dtype, str) or observation_dtype not in OBS_DTYPES:
+            raise ValueError(
+                f"observation_dtype={observation_dtype!r}: expected one of {list(OBS_DTYPES)}"
+            )
+        #: Observations' dtype: float32 (learners), or float64 (control studies: the
+        #: observers integrate the values as computed).
+        self.obs_dtype = np.dtype(observation_dtype)
         batch = int(batch)
         self.scenario = scenario
         self.batch = batch
@@ -192,7 +200,7 @@ class FormationCore:
             bool(absolute_observations),
             comms=self.comms_model is not None,
         )
-        self.observer = Observer(scenario, self.layout, self.comms_model)
+        self.observer = Observer(scenario, self.layout, self.comms_model, self.obs_dtype)
         self._gains = scenario.gains.attitude_array()
         self._limits = world.limits_array(scenario)
         self._has_gusts = bool(
@@ -200,6 +208,8 @@ class FormationCore:
         )
         self._edges = scenario.topology.edges()
         self.error_caps = error_caps(scenario, self._edges)
+        # The ideal inner loop does not fly the attitude: a tilt there means nothing.
+        self._check_tilt = inner_loop != "ideal"
         # [[failures]]: who is still in the team and who has failed (FAILED_* codes).
         self.alive = np.ones((batch, self.n_agents), dtype=bool)
         self.failed = np.zeros((batch, self.n_agents), dtype=np.int64)
@@ -340,7 +350,9 @@ class FormationCore:
             s.x[gone] = frozen
             e_f, e_c, code = self._assess_with_failures(reference[0])
         else:
-            e_f, e_c, code = world.assess(s, self.scenario, reference[0], self._edges)
+            e_f, e_c, code = world.assess(
+                s, self.scenario, reference[0], self._edges, check_tilt=self._check_tilt
+            )
         if self.scenario.termination.collision_radius is not None:
             code = np.where(code == 0, self._collisions(), code)
         terminated = code > 0
@@ -389,10 +401,13 @@ class FormationCore:
         leave = np.zeros_like(self.alive)
         spared = self.alive & (self.failed > 0)
         args = (s, self.scenario, reference_position, self._edges)
-        e_f, e_c, code = world.assess(*args, self.alive, spared, leave)
+        tilt = self._check_tilt
+        e_f, e_c, code = world.assess(*args, self.alive, spared, leave, check_tilt=tilt)
         if leave.any():
             self.alive &= ~leave
-            e_f, e_c, code = world.assess(*args, self.alive, spared & self.alive, leave)
+            e_f, e_c, code = world.assess(
+                *args, self.alive, spared & self.alive, leave, check_tilt=tilt
+            )
         return e_f, e_c, code
 
     def failure_info(self) -> dict[str, np.ndarray]:
@@ -456,7 +471,9 @@ class FormationCore:
     def crash_code(self) -> np.ndarray:
         """The :class:`~quadformation.codes.CrashCode` per env (B,) int64 (0: no crash)."""
         s = self._require()
-        _, _, reason = world.assess(s, self.scenario, edges=self._edges)
+        _, _, reason = world.assess(
+            s, self.scenario, edges=self._edges, check_tilt=self._check_tilt
+        )
         if self.scenario.termination.collision_radius is not None:
             reason = np.where(reason == 0, self._collisions(), reason)
         return reason
@@ -494,6 +511,9 @@ class FormationCore:
             np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return out
 
+
+#: The observation dtypes the adapters offer (``observation_dtype``).
+OBS_DTYPES = ("float32", "float64")
 
 #: ``failed`` codes of :meth:`FormationCore.failure_info`.
 FAILED_MOTOR_OUT = 1
@@ -584,6 +604,7 @@ def build_core(
     absolute_observations: bool = False,
     acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
     max_cycles: int | np.ndarray | None = None,
+    observation_dtype: str = "float32",
     **scenario_overrides: Any,
 ) -> FormationCore:
     """A batched core from the env arguments (documented on ``FormationEnv``).
@@ -602,6 +623,7 @@ def build_core(
         ),
         absolute_observations=absolute_observations,
         max_cycles=max_cycles,
+        observation_dtype=observation_dtype,
     )
 
 

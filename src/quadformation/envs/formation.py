@@ -122,6 +122,8 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     absolute_observations: append p_i, χ_d, χ̇_d to observations (default False).
     acceleration_scale: m/s² per unit action in acceleration mode (default 40).
     max_cycles: episode length in steps (default from the scenario).
+    observation_dtype: "float32" (default) or "float64" (control studies: the
+    observations as computed, and the expert's observers integrate them so).
     render_mode: None, "rgb_array" or "human".
     Any scenario section (``time=…``, ``disturbance=…``, …): merged into the scenario.
 
@@ -179,7 +181,12 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         layout = self.core.layout
-        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(layout.size,), dtype=np.float32)
+        obs_space = spaces.Box(
+            -self.core.obs_dtype.type(OBS_BOUND),
+            self.core.obs_dtype.type(OBS_BOUND),
+            shape=(layout.size,),
+            dtype=self.core.obs_dtype,
+        )
         act_space = spaces.Box(-1.0, 1.0, shape=(self.core.actions.dim,), dtype=np.float32)
         # One object per agent, returned by identity every call (PettingZoo's contract).
         self.observation_spaces = {a: obs_space for a in self.possible_agents}

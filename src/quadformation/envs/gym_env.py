@@ -56,7 +56,12 @@ class CentralizedFormationEnv(RenderingMixin, gymnasium.Env):
         self.scenario = self.core.scenario
         n = self.scenario.n_agents
         d, a = self.core.layout.size, self.core.actions.dim
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n * d,), np.float32)
+        self.observation_space = spaces.Box(
+            -self.core.obs_dtype.type(OBS_BOUND),
+            self.core.obs_dtype.type(OBS_BOUND),
+            (n * d,),
+            self.core.obs_dtype,
+        )
         self.action_space = spaces.Box(-1.0, 1.0, (n * a,), np.float32)
         self.render_mode = render_mode
         self._renderer: Any = None

@@ -36,7 +36,12 @@ class FormationSB3VecEnv(VecEnv):
         self.core = core
         self.n_agents = core.n_agents
         self.render_mode = None
-        obs_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (core.layout.size,), np.float32)
+        obs_space = spaces.Box(
+            -core.obs_dtype.type(OBS_BOUND),
+            core.obs_dtype.type(OBS_BOUND),
+            (core.layout.size,),
+            core.obs_dtype,
+        )
         act_space = spaces.Box(-1.0, 1.0, (core.actions.dim,), np.float32)
         super().__init__(core.batch * core.n_agents, obs_space, act_space)
         self._actions: np.ndarray | None = None

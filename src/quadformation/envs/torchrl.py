@@ -104,7 +104,13 @@ class FormationTorchRLEnv(EnvBase):
         self.observation_spec = Composite(
             {
                 GROUP: Composite(
-                    observation=box(bound, B, n, d),
+                    observation=Bounded(
+                        low=-bound,
+                        high=bound,
+                        shape=(B, n, d),
+                        dtype=getattr(torch, core.obs_dtype.name),
+                        device=dev,
+                    ),
                     info=info,
                     shape=(B, n),
                     device=dev,

@@ -91,7 +91,12 @@ class FormationVectorEnv(VectorEnv):
         n = self.core.n_agents
         d, a = self.core.layout.size, self.core.actions.dim
         self.num_envs = self.core.batch
-        self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n * d,), np.float32)
+        self.single_observation_space = spaces.Box(
+            -self.core.obs_dtype.type(OBS_BOUND),
+            self.core.obs_dtype.type(OBS_BOUND),
+            (n * d,),
+            self.core.obs_dtype,
+        )
         self.single_action_space = spaces.Box(-1.0, 1.0, (n * a,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
