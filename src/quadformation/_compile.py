@@ -64,14 +64,18 @@ def serial_and_threaded(fn: types.FunctionType, **options: Any) -> tuple[Any, An
 
 _PACKAGE = Path(__file__).resolve().parent
 _COMPILED_MARKERS = ("njit", "inlined", "calls_helpers", "serial_and_threaded", "intrinsic")
+#: Modules with no compiled code whose constants numba freezes into the kernels
+#: (state columns, observation offsets): their edits must recompile too.
+FROZEN_CONSTANTS = ("_types.py", "_obs_layout.py")
 
 
 def compiled_sources() -> list[Path]:
-    """The package's modules that define numba-compiled code (sorted)."""
+    """The package's modules that define numba-compiled code or constants frozen into
+    it (sorted)."""
     out = []
     for path in sorted(_PACKAGE.rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        if any(marker in text for marker in _COMPILED_MARKERS):
+        if path.name in FROZEN_CONSTANTS or any(m in text for m in _COMPILED_MARKERS):
             out.append(path)
     return out
 

@@ -25,6 +25,7 @@ import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
+from . import _obs_layout as L
 from .observation import SLOT, ObsLayout
 
 
@@ -43,9 +44,9 @@ def error_indices(layout: ObsLayout) -> tuple[list[int], list[int], list[int]]:
     errors, weights = [], []
     for k in range(layout.max_in_degree):
         base = layout.neighbours + SLOT * k
-        for j in range(2, SLOT):
+        for j in range(L.SLOT_POSITION, SLOT):  # the position then the velocity error
             errors.append(base + j)
-            weights += [base, base + 1]
+            weights += [base + L.SLOT_MASK, base + L.SLOT_WEIGHT]
     return leader, errors, weights
 
 

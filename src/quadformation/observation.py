@@ -38,23 +38,15 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
+from . import _obs_layout as L
 from ._compile import serial_and_threaded
 from ._types import Float32Array, FloatArray
 from .comms import CommsModel, Received
 from .scenario import Scenario
 from .world import PARALLEL_BATCH
 
-SLOT = 8
-_PARTS_FIXED = (
-    ("own_velocity", 3),
-    ("own_attitude", 3),
-    ("own_rates", 3),
-    ("realised_control", 3),
-    ("reference_accel", 3),
-    ("leader_weight", 1),
-    ("leader_error", 3),
-    ("leader_velocity", 3),
-)
+_PARTS_FIXED = L.FIXED
+SLOT = L.SLOT
 
 
 @dataclass(frozen=True)
@@ -68,11 +60,11 @@ class ObsLayout:
 
     @property
     def prev_action(self) -> int:
-        return 22
+        return L.PREVIOUS_ACTION
 
     @property
     def neighbours(self) -> int:
-        return 22 + self.action_dim
+        return L.PREVIOUS_ACTION + self.action_dim
 
     @property
     def absolute_start(self) -> int:
@@ -80,7 +72,7 @@ class ObsLayout:
 
     @property
     def comms_start(self) -> int:
-        return self.absolute_start + (9 if self.absolute else 0)
+        return self.absolute_start + (L.ABSOLUTE if self.absolute else 0)
 
     @property
     def size(self) -> int:
@@ -123,8 +115,9 @@ class ObsLayout:
         std[p["leader_velocity"]] = noise.velocity  # type: ignore[attr-defined]
         for k in range(self.max_in_degree):
             base = self.neighbours + SLOT * k
-            std[base + 2 : base + 5] = noise.position  # type: ignore[attr-defined]
-            std[base + 5 : base + 8] = noise.velocity  # type: ignore[attr-defined]
+            pos, vel = base + L.SLOT_POSITION, base + L.SLOT_VELOCITY
+            std[pos : pos + 3] = noise.position  # type: ignore[attr-defined]
+            std[vel : vel + 3] = noise.velocity  # type: ignore[attr-defined]
         return std
 
 
@@ -158,7 +151,7 @@ def _observe(
     nb, na = x.shape[0], x.shape[1]
     K = neighbors.shape[2]
     A = prev.shape[2]
-    base_n = 22 + A
+    base_n = L.PREVIOUS_ACTION + A
     size = out.shape[2]
     per_agent_leader = lsrc.shape[1] > 1
     for b in prange(nb):
@@ -167,38 +160,41 @@ def _observe(
             o = out[b, i]
             y = x[b, i]
             for k in range(3):
-                o[k] = y[3 + k]
-                o[3 + k] = y[6 + k]
-                o[6 + k] = y[9 + k]
-                o[9 + k] = u_real[b, i, k]
-                o[12 + k] = ad[b, k]
+                o[L.OWN_VELOCITY + k] = y[3 + k]
+                o[L.OWN_ATTITUDE + k] = y[6 + k]
+                o[L.OWN_RATES + k] = y[9 + k]
+                o[L.REALISED_CONTROL + k] = u_real[b, i, k]
+                o[L.REFERENCE_ACCEL + k] = ad[b, k]
             bi = leader[g, i]
             li = i if per_agent_leader else 0
-            o[15] = bi
+            o[L.LEADER_WEIGHT] = bi
             for k in range(3):
                 if bi > 0.0:
-                    o[16 + k] = y[k] - lsrc[b, li, k] - offsets[i, k] + mean_offset[k]  # (13)
-                    o[19 + k] = y[3 + k] - lsrc[b, li, 3 + k]
+                    # (13)
+                    o[L.LEADER_ERROR + k] = y[k] - lsrc[b, li, k] - offsets[i, k] + mean_offset[k]
+                    o[L.LEADER_VELOCITY + k] = y[3 + k] - lsrc[b, li, 3 + k]
                 else:
-                    o[16 + k] = 0.0
-                    o[19 + k] = 0.0
+                    o[L.LEADER_ERROR + k] = 0.0
+                    o[L.LEADER_VELOCITY + k] = 0.0
             for a in range(A):
-                o[22 + a] = prev[b, i, a]
+                o[L.PREVIOUS_ACTION + a] = prev[b, i, a]
             for s in range(K):
-                base = base_n + 8 * s
+                base = base_n + L.SLOT * s
                 j = neighbors[g, i, s]
                 if mask[g, i, s] and alive[b, j]:
                     yj = nsrc[b, nidx[g, i, s]]
-                    o[base] = 1.0
-                    o[base + 1] = weights[g, i, s]
+                    o[base + L.SLOT_MASK] = 1.0
+                    o[base + L.SLOT_WEIGHT] = weights[g, i, s]
                     for k in range(3):
-                        o[base + 2 + k] = y[k] - yj[k] - (offsets[i, k] - offsets[j, k])
-                        o[base + 5 + k] = y[3 + k] - yj[3 + k]
+                        o[base + L.SLOT_POSITION + k] = (
+                            y[k] - yj[k] - (offsets[i, k] - offsets[j, k])
+                        )
+                        o[base + L.SLOT_VELOCITY + k] = y[3 + k] - yj[3 + k]
                 else:
-                    for k in range(8):
+                    for k in range(L.SLOT):
                         o[base + k] = 0.0
             if absolute:
-                ab = base_n + 8 * K
+                ab = base_n + L.SLOT * K
                 for k in range(3):
                     o[ab + k] = y[k]
                     o[ab + 3 + k] = pd[b, k]
@@ -345,7 +341,7 @@ class Observer:
         slots = out[..., lay.neighbours : lay.neighbours + SLOT * K].reshape(
             *out.shape[:2], K, SLOT
         )
-        slots[slots[..., 0] == 0.0] = 0.0
+        slots[slots[..., L.SLOT_MASK] == 0.0] = 0.0
         p = lay.parts()
         lead = out[..., p["leader_error"].start : p["leader_velocity"].stop]
         lead[out[..., p["leader_weight"].start] == 0.0] = 0.0

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _obs_layout as L
 from .._compile import calls_helpers
 from .._types import Float32Array
 from . import laws
@@ -67,31 +68,37 @@ def _expert_kernel(
         first = st[27] == 0.0
         # (20): advance the position observer over the last period.
         for k in range(3):
-            v = np.float64(o[k])
+            v = np.float64(o[L.OWN_VELOCITY + k])
             if first:
                 st[k] = v
                 st[3 + k] = 0.0
             else:
                 st[k], st[3 + k] = laws.observer_step(
-                    st[k], st[3 + k], st[6 + k], np.float64(o[9 + k]), lam1, lam2, tc
+                    st[k],
+                    st[3 + k],
+                    st[6 + k],
+                    np.float64(o[L.REALISED_CONTROL + k]),
+                    lam1,
+                    lam2,
+                    tc,
                 )
             st[6 + k] = v
         # (23): distributed finite-time formation law.
-        bi = np.float64(o[15])
+        bi = np.float64(o[L.LEADER_WEIGHT])
         for k in range(3):
-            acc = np.float64(o[12 + k])
+            acc = np.float64(o[L.REFERENCE_ACCEL + k])
             for s in range(K):
-                base = neigh_at + 8 * s
-                if o[base] > 0.5:
-                    w = np.float64(o[base + 1])
+                base = neigh_at + L.SLOT * s
+                if o[base + L.SLOT_MASK] > 0.5:
+                    w = np.float64(o[base + L.SLOT_WEIGHT])
                     acc -= w * (
-                        k_p * laws.sig(np.float64(o[base + 2 + k]), a1)
-                        + k_d * laws.sig(np.float64(o[base + 5 + k]), a2)
+                        k_p * laws.sig(np.float64(o[base + L.SLOT_POSITION + k]), a1)
+                        + k_d * laws.sig(np.float64(o[base + L.SLOT_VELOCITY + k]), a2)
                     )
             if bi > 0.0:
                 acc -= bi * (
-                    k_p * laws.sig(np.float64(o[16 + k]), a1)
-                    + k_d * laws.sig(np.float64(o[19 + k]), a2)
+                    k_p * laws.sig(np.float64(o[L.LEADER_ERROR + k]), a1)
+                    + k_d * laws.sig(np.float64(o[L.LEADER_VELOCITY + k]), a2)
                 )
             if use_pobs:
                 acc -= st[3 + k]
@@ -104,8 +111,8 @@ def _expert_kernel(
             ang_d[2] = psi_d
             cmd[0] = thrust
             for k in range(3):
-                ang = np.float64(o[3 + k])
-                rate = np.float64(o[6 + k])
+                ang = np.float64(o[L.OWN_ATTITUDE + k])
+                rate = np.float64(o[L.OWN_RATES + k])
                 arm = nominal[6] if k == 2 else nominal[5]
                 b_in = arm / nominal[2 + k]
                 # (30): advance the attitude observer over the last period with the
