@@ -9,6 +9,7 @@ nav:
   - Environment (formation_v0): env.md
   - TorchRL (batched env): torchrl.md
   - BenchMARL (task family): benchmarl.md
+  - RLlib (multi-agent PPO): rllib.md
   - Stable-Baselines3 and SuperSuit: sb3.md
   - Ray (benchmarks on a cluster): ray.md
   - Scenarios: scenarios.md
