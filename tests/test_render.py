@@ -316,3 +316,11 @@ def test_cli_render_learned_policy(tmp_path):
     argv = ["render", "--policy", "residual-ppo", "--seconds", "0.2", "--fps", "10"]
     assert main([*argv, "--out", str(out)]) == 0
     assert out.stat().st_size > 0
+
+
+def test_thrust_axes_are_the_kernels_thrust_direction() -> None:
+    from quadformation.dynamics import thrust_direction
+
+    att = np.random.default_rng(1).uniform(-3, 3, (20, 3))
+    want = np.array([thrust_direction.py_func(*a) for a in att])
+    np.testing.assert_allclose(thrust_axes(att), want, rtol=0, atol=1e-15)

@@ -118,8 +118,8 @@ from .scenario import Scenario, list_scenarios, load_scenario
 log = logging.getLogger(__name__)
 
 # -- constants -------------------------------------------------------------------------------
-CONVERGENCE_THRESHOLD = 0.05  # m, T* of the issue and of Rollout.metrics
-FINAL_WINDOW = 10.0  # s, the "last 10 s" window
+CONVERGENCE_THRESHOLD = metrics.CONVERGENCE_THRESHOLD  # m, T*, as Rollout.metrics'
+FINAL_WINDOW = metrics.FINAL_WINDOW  # s, the "last 10 s" window
 PAIRWISE_MAX_AGENTS = 20  # above: minimum separation over graph edges only
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -660,7 +660,7 @@ def _episode_metrics(
         "peak_thrust": _finite(peak),
         "min_separation": _finite(min_sep),
         "crashed": float(crashed),
-        "diverged": float(crashed or not steady < metrics.DIVERGENCE_ERROR),
+        "diverged": float(metrics.diverged(crashed, steady)),
     }
 
 

@@ -9,6 +9,41 @@ from ._types import FloatArray
 # A run counts as diverged when it crashed, went non-finite, or its steady-state
 # error (RMS of max(E_f, E_c) over the final window) exceeds this, in metres.
 DIVERGENCE_ERROR = 1.0
+#: T*: the first time after which max(E_f, E_c) stays below this, m (the benchmark's
+#: convergence_time, the reproduction's convergence_time_5cm).
+CONVERGENCE_THRESHOLD = 0.05
+#: The reproduction's tighter T* (convergence_time_1cm), m.
+FINE_CONVERGENCE_THRESHOLD = 0.01
+#: The "final window" of the steady-state metrics: the last this many seconds.
+FINAL_WINDOW = 10.0
+
+
+def diverged(crashed: bool, steady_error: float) -> bool:
+    """The one rule for "diverged": the run crashed (or went non-finite), or its
+    steady-state error (RMS of max(E_f, E_c) over the final window, m) is not
+    below :data:`DIVERGENCE_ERROR` (NaN counts as not below)."""
+    return bool(crashed or not steady_error < DIVERGENCE_ERROR)
+
+
+def thrust_axes(attitude: FloatArray) -> FloatArray:
+    """Unit thrust directions in the world frame, the paper's (2), for ``(..., 3)`` Euler
+    angles (φ, θ, ψ) in rad: ``(cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ)``.
+
+    The numpy twin of the kernels' ``dynamics.thrust_direction`` (a test holds them equal).
+    """
+    att = np.asarray(attitude, dtype=np.float64)
+    phi, theta, psi = att[..., 0], att[..., 1], att[..., 2]
+    cph, sph = np.cos(phi), np.sin(phi)
+    cth, sth = np.cos(theta), np.sin(theta)
+    cps, sps = np.cos(psi), np.sin(psi)
+    return np.stack([cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth], axis=-1)
+
+
+def tilt(attitude: FloatArray) -> FloatArray:
+    """Angle of the thrust axis from vertical, rad, for ``(..., 3)`` Euler angles:
+    ``acos(cφ·cθ)`` (the z component of (2)'s axis)."""
+    att = np.asarray(attitude, dtype=np.float64)
+    return np.arccos(np.clip(np.cos(att[..., 0]) * np.cos(att[..., 1]), -1.0, 1.0))
 
 
 def convergence_time(t: FloatArray, error: FloatArray, threshold: float) -> float | None:

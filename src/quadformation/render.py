@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._types import ATT, POS, STATE_DIM
+from .metrics import thrust_axes
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -82,23 +83,6 @@ def _import_imageio() -> Any:
     except ImportError as exc:
         raise ImportError(_VIZ_HINT) from exc
     return iio
-
-
-def thrust_axes(attitude: np.ndarray) -> np.ndarray:
-    """Unit thrust directions in the world frame, the paper's (2).
-
-    Args:
-        attitude: ``(..., 3)`` Euler angles (φ, θ, ψ), rad.
-
-    Returns:
-        ``(..., 3)`` array ``(cφ sθ cψ + sφ sψ, cφ sθ sψ − sφ cψ, cφ cθ)``.
-    """
-    att = np.asarray(attitude, dtype=np.float64)
-    phi, theta, psi = att[..., 0], att[..., 1], att[..., 2]
-    cph, sph = np.cos(phi), np.sin(phi)
-    cth, sth = np.cos(theta), np.sin(theta)
-    cps, sps = np.cos(psi), np.sin(psi)
-    return np.stack([cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth], axis=-1)
 
 
 def _segments(a: np.ndarray, b: np.ndarray) -> np.ndarray:

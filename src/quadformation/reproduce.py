@@ -42,15 +42,16 @@ import numpy as np
 from . import __version__, metrics
 from . import progress as progress_bars
 from .control.gains import PRESETS, check_observer_gains
+from .rollout import PLANTS as rollout_plants
 from .rollout import Rollout, simulate
 from .scenario import load_scenario
 
 GAINS = ("paper", "default")
-PLANTS = ("coupled", "ideal")
+PLANTS = tuple(rollout_plants)  # "coupled", "ideal": simulate's plants
 DERIVATIVES = ("none", "levant", "linear")
 CONTROL_PERIODS = (0.001, 0.005, 0.01)  # s
 QUICK_DURATION = 20.0  # s
-WINDOW = 10.0  # s, final window of Rollout.metrics()
+WINDOW = metrics.FINAL_WINDOW  # s, final window of Rollout.metrics()
 NO_DERIVATIVE = "n/a"  # label of the ideal plant's derivative source
 
 # The configurations drawn as the paper's Figures 2-7; the first two are the headline.
@@ -906,8 +907,8 @@ def plot_error_vs_time(rollouts: dict[str, Rollout], path: str | Path, *, dpi: i
         if ro.crashed and ok.any():
             j = int(np.flatnonzero(ok)[-1])
             ax.semilogy(ro.t[j], err[j], "x", color=f"C{c}", ms=9, mew=2)
-    ax.axhline(0.05, color="grey", ls="--", lw=0.8, label="5 cm")
-    ax.axhline(0.01, color="grey", ls=":", lw=0.8, label="1 cm")
+    ax.axhline(metrics.CONVERGENCE_THRESHOLD, color="grey", ls="--", lw=0.8, label="5 cm")
+    ax.axhline(metrics.FINE_CONVERGENCE_THRESHOLD, color="grey", ls=":", lw=0.8, label="1 cm")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("max(E_f, E_c) [m]")
     ax.grid(alpha=0.3, which="both")

@@ -59,21 +59,18 @@ class Rollout:
     saturated_fraction: float = 0.0
     clipped_fraction: float = 0.0
 
-    def metrics(self, window: float = 10.0) -> dict[str, Any]:
+    def metrics(self, window: float = metrics.FINAL_WINDOW) -> dict[str, Any]:
         """The reproduction's metrics (units: s, m, N, deg); ``window`` is the final window."""
         t = self.t
         err = np.maximum(self.formation_error, self.centroid_error)
         fin = metrics.final_window(t, window)
         finite = bool(np.all(np.isfinite(self.positions)))
         steady = metrics.rms(err, fin) if finite else float("inf")
-        tilt = np.degrees(
-            np.arccos(
-                np.clip(np.cos(self.attitudes[..., 0]) * np.cos(self.attitudes[..., 1]), -1, 1)
-            )
-        )
+        tilt = np.degrees(metrics.tilt(self.attitudes))
+        t5, t1 = metrics.CONVERGENCE_THRESHOLD, metrics.FINE_CONVERGENCE_THRESHOLD
         out = {
-            "convergence_time_5cm": metrics.convergence_time(t, err, 0.05) if finite else None,
-            "convergence_time_1cm": metrics.convergence_time(t, err, 0.01) if finite else None,
+            "convergence_time_5cm": metrics.convergence_time(t, err, t5) if finite else None,
+            "convergence_time_1cm": metrics.convergence_time(t, err, t1) if finite else None,
             "formation_error_rms_final": metrics.rms(self.formation_error, fin),
             "centroid_error_rms_final": metrics.rms(self.centroid_error, fin),
             "observer_error_rms_position": _observer_rms(self.delta_hat, self.delta_true, fin),
@@ -85,9 +82,7 @@ class Rollout:
             "crashed": self.crashed,
             "saturated_fraction": self.saturated_fraction,
             "action_clipped_fraction": self.clipped_fraction,
-            "diverged": bool(
-                (not finite) or self.crashed != "" or not steady < metrics.DIVERGENCE_ERROR
-            ),
+            "diverged": metrics.diverged((not finite) or self.crashed != "", steady),
             "duration": float(t[-1]),
         }
         return {

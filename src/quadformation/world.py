@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _vmath as vm
-from . import dynamics
+from . import dynamics, metrics
 from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
 from ._types import (
     N_PARAMS,
@@ -1056,9 +1056,8 @@ def team_errors(state: WorldState, scenario: Scenario) -> tuple[FloatArray, Floa
 
 
 def tilt(state: WorldState) -> FloatArray:
-    """Tilt of each thrust axis from vertical, (B, n), radians."""
-    c = np.cos(state.x[..., 6]) * np.cos(state.x[..., 7])
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    """Tilt of each thrust axis from vertical, (B, n), radians (:func:`metrics.tilt`)."""
+    return metrics.tilt(state.x[..., 6:9])
 
 
 def hover_command(scenario: Scenario, batch: int, mode: str) -> FloatArray:
