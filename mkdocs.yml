@@ -17,6 +17,7 @@ nav:
   - Reproduction of the paper: reproduction.md
   - Policy benchmark: benchmark.md
   - Performance: performance.md
+  - Architecture: architecture.md
   - API reference: api.md
 hooks:
   - docs/hooks.py

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from .control.expert import make_expert
 from .control.gains import Gains
-from .rollout import make_expert
 
 POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
 

@@ -14,7 +14,7 @@ from . import metrics
 from ._types import FloatArray
 from .actions import DEFAULT_ACCELERATION_SCALE
 from .codes import CRASH_REASONS
-from .control.expert import ExpertCore
+from .control.expert import make_expert
 from .control.gains import Gains, get_gains
 from .envs.core import FormationCore
 from .scenario import Scenario, load_scenario
@@ -99,11 +99,6 @@ def _observer_rms(estimate: FloatArray, truth: FloatArray, window: np.ndarray) -
     return metrics.rms(err, rows) if rows.any() else float("nan")
 
 
-def _nominal(scenario: Scenario) -> np.ndarray:
-    v = scenario.vehicle
-    return np.array([v.mass, v.gravity, *v.inertia, v.arm_length, v.moment_factor])
-
-
 #: Most logged (sample, agent) pairs of one rollout: each holds 30 float64 (240 bytes),
 #: so the logs stay under about 1.9 GB (the paper's run logs 4001 × 3).
 MAX_LOG_ENTRIES = 8_000_000
@@ -122,20 +117,6 @@ def _check_log_size(sc: Scenario) -> None:
             f"most {MAX_LOG_ENTRIES} entries ({MAX_LOG_ENTRIES * _LOG_BYTES_PER_ENTRY / 1e9:.1f}"
             " GB): shorten the duration, lengthen the control period, or step an env instead"
         )
-
-
-def make_expert(core: FormationCore, gains: Gains | None = None) -> ExpertCore:
-    """The expert for a core's scenario, action mode and scaling."""
-    g = gains or core.scenario.gains
-    return ExpertCore(
-        g,
-        mode=core.mode,
-        layout=core.layout,
-        nominal=_nominal(core.scenario),
-        control_period=core.scenario.time.control_period,
-        offset=core.actions.offset,
-        scale=core.actions.scale,
-    )
 
 
 def simulate(

@@ -13,6 +13,15 @@ at the physics step. Three ways of applying a command (``MODES``):
   (attitude set to Φ_d, the setting of Theorem 11's proof).
 * ``"thrust_torque"``: the command is ``(T, τ1, τ2, τ3)`` applied directly.
 
+Adding a mode touches every place that branches on it: ``MODES`` and
+``COMMAND_DIM`` here; ``_pack`` (command → thrust and Φ_d), ``_advance_block``,
+``_row_state``, ``_plant_rows`` and ``_unpack`` (each compiled per mode through
+``_variant`` / ``step_kernel``); ``hover_command``; ``actions.ActionScale``
+(the action box); ``envs.core.world_mode`` (the env's action_mode and
+inner_loop); the expert's output (``control.expert.ExpertCore``); ``rollout``'s
+logs of the estimates; ``warmup`` (the kernels it compiles). ``docs/env.md``
+documents each mode's action.
+
 The step is one compiled kernel (numba) calling the single implementation of
 each equation in ``dynamics`` and ``control.laws``. It works on blocks of
 ``BLOCK`` agent rows held field-major: per control period a block is packed

@@ -22,6 +22,8 @@ own row.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .. import _obs_layout as L
@@ -219,3 +221,26 @@ class ExpertCore:
             self.clipped,
         )
         return out
+
+
+def nominal_parameters(scenario: Any) -> np.ndarray:
+    """The nominal parameters the expert knows, packed: m°, g, J°1..3, l°, c°."""
+    v = scenario.vehicle
+    return np.array([v.mass, v.gravity, *v.inertia, v.arm_length, v.moment_factor])
+
+
+def make_expert(core: Any, gains: Gains | None = None) -> ExpertCore:
+    """The expert for a core's scenario, action mode, layout and action scaling.
+
+    ``core`` is an ``envs.core.FormationCore`` (read for its ``scenario``, ``mode``,
+    ``layout`` and ``actions``; control does not import the env layer)."""
+    g = gains or core.scenario.gains
+    return ExpertCore(
+        g,
+        mode=core.mode,
+        layout=core.layout,
+        nominal=nominal_parameters(core.scenario),
+        control_period=core.scenario.time.control_period,
+        offset=core.actions.offset,
+        scale=core.actions.scale,
+    )
