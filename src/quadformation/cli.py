@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from .backends import BACKENDS
+from .policies.analytic import POLICIES as ANALYTIC_POLICIES
 
 # reST markup that help texts taken from docstrings may carry: roles (:func:`x`),
 # ``literals`` and `interpreted text`.
@@ -60,11 +61,10 @@ def _positive_int(text: str) -> int:
 
 
 def _policy_names() -> list[str]:
-    """The policy names of the benchmark: the analytic ones, then the shipped SB3 ones."""
-    from .benchmark import LEARNED_POLICIES
-    from .policies import POLICIES
+    """The policy names of the benchmark: the registry's (analytic, then learned)."""
+    from .policies.registry import policy_names
 
-    return [*POLICIES, *LEARNED_POLICIES]
+    return policy_names()
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -116,8 +116,8 @@ def _faults(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .benchmark import resolve_policy
     from .formation_v0 import parallel_env
+    from .policies.registry import resolve_policy
     from .render import render_frames, write_video
 
     overrides = {"time": {"duration": args.seconds}} if args.seconds else {}
@@ -193,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("benchmark", help="benchmark policies on scenario suites")
     b.add_argument(
         "--policies",
-        default="expert,expert-no-observer,linear-consensus,hover",
+        default=",".join(ANALYTIC_POLICIES),
         help=f"comma-separated policies, each one of {names} or a path to an SB3 model "
         "(.zip) (default: %(default)s)",
     )

@@ -17,15 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from .control.expert import make_expert
-from .control.gains import Gains
+from ..control.expert import make_expert
+from ..control.gains import Gains
 
+#: The analytic policies, by name (:func:`make_analytic`).
 POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
 
 
 def _core(env: Any) -> Any:
     """The batched core behind an env, a vector env, or a core itself."""
-    from .envs.core import FormationCore
+    from ..envs.core import FormationCore
 
     if isinstance(env, FormationCore):
         return env
@@ -97,7 +98,7 @@ class HoverPolicy:
 
     def __init__(self, env: Any) -> None:
         core = _core(env)
-        from .world import hover_command
+        from ..world import hover_command
 
         cmd = hover_command(core.scenario, 1, core.mode)[0, 0]
         self._action = core.actions.to_normalized(cmd).astype(np.float32)
@@ -122,7 +123,7 @@ def combine_residual(expert_action: np.ndarray, residual: np.ndarray, scale: flo
     return np.clip(expert_action + scale * residual, -1.0, 1.0).astype(np.float32)
 
 
-def make_policy(name: str, env: Any) -> Any:
+def make_analytic(name: str, env: Any) -> Any:
     """A named analytic policy for ``env`` (one of ``POLICIES``)."""
     core = _core(env)
     g = core.scenario.gains

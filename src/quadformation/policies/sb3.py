@@ -1,0 +1,218 @@
+"""Policies from Stable-Baselines3 models: the shipped weights and any saved PPO model.
+
+stable-baselines3 and torch are imported only when a model is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..envs.core import FormationCore
+from .analytic import ExpertPolicy, combine_residual
+
+#: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
+LEARNED_POLICIES = {"residual-ppo": "residual_ppo.zip", "ppo": "ppo_scratch.zip"}
+TRAINING_COMMAND = "python baselines/train_residual.py"
+MODEL_KINDS = ("residual", "policy")
+
+
+@dataclass(frozen=True)
+class ObservationNormalizer:
+    """``clip((o − mean)/√(var + epsilon), −clip, clip)``: SB3 ``VecNormalize``'s rule, frozen."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    epsilon: float
+    clip: float
+
+    @classmethod
+    def from_metadata(cls, spec: Any, size: int, where: str) -> ObservationNormalizer:
+        """Validate the ``observation_normalization`` entry of a model's metadata."""
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"{where}: observation_normalization={spec!r}, expected an object")
+        arrays = {}
+        for key in ("mean", "var"):
+            try:
+                v = np.asarray(spec.get(key), dtype=np.float64)
+            except (TypeError, ValueError):
+                v = np.full(0, np.nan)
+            if v.shape != (size,) or not np.all(np.isfinite(v)) or (key == "var" and v.min() < 0):
+                raise ValueError(
+                    f"{where}: observation_normalization.{key} must be {size} finite numbers"
+                    + (" >= 0" if key == "var" else "")
+                )
+            arrays[key] = v
+        scalars = {}
+        for key in ("epsilon", "clip"):
+            x = spec.get(key)
+            bad = isinstance(x, bool) or not isinstance(x, int | float)
+            if bad or not (0 < x < math.inf):
+                raise ValueError(
+                    f"{where}: observation_normalization.{key}={x!r}, expected a number > 0"
+                )
+            scalars[key] = float(x)
+        return cls(arrays["mean"], arrays["var"], scalars["epsilon"], scalars["clip"])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        z = (obs - self.mean) / np.sqrt(self.var + self.epsilon)
+        return np.clip(z, -self.clip, self.clip).astype(np.float32)
+
+
+class SB3Policy:
+    """An SB3 model, optionally as a residual on the expert.
+
+    ``act(o) = π(n(o))`` or, with ``scale``, ``clip(expert(o) + scale·π(n(o)), −1, 1)``
+    (the rule of :class:`~quadformation.envs.residual.ResidualVecEnv`), where
+    ``n`` is the model's frozen observation normalisation (identity if none).
+    With ``hold`` > 1, π is evaluated at the first step of an episode and every
+    ``hold`` steps after it, and held in between (the expert runs every step).
+    ``seen``: the number of leading observation entries π reads (None: all); a
+    model trained without ``[comms]`` reads the observation without its data ages.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        core: FormationCore,
+        scale: float | None = None,
+        normalizer: ObservationNormalizer | None = None,
+        hold: int = 1,
+        seen: int | None = None,
+    ) -> None:
+        self.model = model
+        self.seen = seen
+        self.scale = scale
+        self.normalizer = normalizer
+        self.hold = hold
+        self.expert = ExpertPolicy(core) if scale is not None else None
+        self._pi: np.ndarray | None = None
+        self._age = np.zeros(core.batch * core.n_agents, dtype=np.int64)
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Clear the expert's observer state (residual models) and the held π."""
+        if self.expert is not None:
+            self.expert.reset(rows)
+        self._age[slice(None) if rows is None else rows] = 0
+
+    def _policy(self, obs: np.ndarray) -> np.ndarray:
+        if self.seen is not None:
+            obs = obs[:, : self.seen]
+        seen = obs if self.normalizer is None else self.normalizer(obs)
+        pi, _ = self.model.predict(seen, deterministic=True)
+        return np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.hold == 1 or self._pi is None or self._pi.shape[0] != obs.shape[0]:
+            self._pi = self._policy(obs)
+            self._age = np.zeros(obs.shape[0], dtype=np.int64)
+        else:
+            due = np.flatnonzero(self._age % self.hold == 0)
+            if due.size:
+                self._pi[due] = self._policy(obs[due])
+        self._age += 1
+        pi = self._pi
+        if self.expert is None:
+            return np.clip(pi, -1.0, 1.0)
+        return combine_residual(self.expert.act(obs), pi, self.scale)
+
+
+def weights_path(name: str) -> Path:
+    """The file of a shipped model (``"residual-ppo"`` or ``"ppo"``).
+
+    Looks in ``<package>/weights`` (installed) and then in the repository's
+    ``baselines/weights``; raises FileNotFoundError naming both and the
+    training command when neither holds it.
+    """
+    if name not in LEARNED_POLICIES:
+        raise ValueError(f"policy={name!r} is not one of {sorted(LEARNED_POLICIES)}")
+    fname = LEARNED_POLICIES[name]
+    package = Path(__file__).resolve().parents[1]  # the installed package, or src/quadformation
+    candidates = [package / "weights" / fname, package.parents[1] / "baselines" / "weights" / fname]
+    for p in candidates:
+        if p.is_file():
+            return p
+    raise FileNotFoundError(
+        f"weights of policy {name!r} not found (looked for {[str(p) for p in candidates]}); "
+        f"train them with `{TRAINING_COMMAND}`"
+    )
+
+
+def read_model_metadata(path: str | Path) -> dict[str, Any]:
+    """The metadata JSON beside an SB3 model (see the module docstring); ``{}`` if absent."""
+    meta_path = Path(path).with_suffix(".json")
+    if not meta_path.is_file():
+        return {"kind": "policy"}
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"model metadata {str(meta_path)!r} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"model metadata {str(meta_path)!r}: expected a JSON object")
+    kind = meta.get("kind", "policy")
+    if kind not in MODEL_KINDS:
+        raise ValueError(f"model metadata {str(meta_path)!r}: kind={kind!r} not in {MODEL_KINDS}")
+    hold = meta.get("hold", 1)
+    if isinstance(hold, bool) or not isinstance(hold, int) or hold < 1:
+        raise ValueError(f"model metadata {str(meta_path)!r}: hold={hold!r}, expected an int >= 1")
+    if kind == "residual":
+        scale = meta.get("scale")
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, int | float)
+            or not (math.isfinite(scale) and scale > 0)
+        ):
+            raise ValueError(
+                f"model metadata {str(meta_path)!r}: scale={scale!r}, expected a number > 0"
+            )
+    return {**meta, "kind": kind}
+
+
+def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> SB3Policy:
+    meta = read_model_metadata(path)
+    for key, have in (
+        ("action_mode", core.action_mode),
+        ("absolute_observations", core.layout.absolute),
+    ):
+        if key in meta and meta[key] != have:
+            raise ValueError(
+                f"model {str(path)!r} was trained with {key}={meta[key]!r}; the benchmark "
+                f"env has {key}={have!r}"
+            )
+    if cache is not None and path in cache:
+        model = cache[path]
+    else:
+        try:
+            from stable_baselines3 import PPO
+        except ImportError as exc:  # pragma: no cover - depends on the install
+            raise ImportError(
+                "SB3 policies need stable-baselines3: pip install 'quadformation[rl]'"
+            ) from exc
+        model = PPO.load(str(path), device="cpu")
+        if cache is not None:
+            cache[path] = model
+    shape = tuple(model.observation_space.shape)
+    lay = core.layout
+    # A model trained without [comms] reads a comms scenario's observation without
+    # the data ages at its end (the entries before them have the same layout).
+    seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
+    if shape != (core.layout.size,) and seen is None:
+        raise ValueError(
+            f"model {str(path)!r} expects observations of shape {shape}; scenario "
+            f"{core.scenario.name!r} gives ({core.layout.size},) (another max in-degree "
+            "or action mode)"
+        )
+    scale = float(meta["scale"]) if meta["kind"] == "residual" else None
+    norm = meta.get("observation_normalization")
+    if norm is not None:
+        norm = ObservationNormalizer.from_metadata(
+            norm, shape[0], f"model metadata {str(path.with_suffix('.json'))!r}"
+        )
+    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen)
