@@ -144,18 +144,19 @@ def _observe(
 ):
     # Graph g = graph[b] is in force in env b: neighbors, weights, mask (G, n, K) and
     # leader (G, n). Neighbour slot s of agent i reads nsrc[b, nidx[g, i, s], 0:6]
-    # (p_j, v_j); agent i's leader terms read lsrc[b, i or 0, 0:6] (χ_d, χ̇_d). Without
-    # [comms]: one graph, nsrc = x and nidx = neighbors (the live state), lsrc the
-    # reference (one row). A neighbour that has left the team (alive[b, j] False,
-    # [[failures]]) is not heard: its slot reads as padded.
+    # (p_j, v_j); agent i's leader terms read lsrc[b, i, 0:6] (χ_d, χ̇_d as held).
+    # Without [comms]: one graph, nsrc = x and nidx = neighbors (the live state), and
+    # the leader terms read χ_d, χ̇_d (pd, vd) themselves. A neighbour that has left
+    # the team (alive[b, j] False, [[failures]]) is not heard: its slot reads as padded.
     nb, na = x.shape[0], x.shape[1]
     K = neighbors.shape[2]
     A = prev.shape[2]
     base_n = L.PREVIOUS_ACTION + A
     size = out.shape[2]
-    per_agent_leader = lsrc.shape[1] > 1
+    # Without [comms] and [[failures]], graph, lsrc and alive are None: numba compiles
+    # the code that reads them out, and this is the live-state observation.
     for b in prange(nb):
-        g = graph[b]
+        g = 0 if graph is None else graph[b]
         for i in range(na):
             o = out[b, i]
             y = x[b, i]
@@ -166,13 +167,13 @@ def _observe(
                 o[L.REALISED_CONTROL + k] = u_real[b, i, k]
                 o[L.REFERENCE_ACCEL + k] = ad[b, k]
             bi = leader[g, i]
-            li = i if per_agent_leader else 0
             o[L.LEADER_WEIGHT] = bi
             for k in range(3):
                 if bi > 0.0:
-                    # (13)
-                    o[L.LEADER_ERROR + k] = y[k] - lsrc[b, li, k] - offsets[i, k] + mean_offset[k]
-                    o[L.LEADER_VELOCITY + k] = y[3 + k] - lsrc[b, li, 3 + k]
+                    lp = pd[b, k] if lsrc is None else lsrc[b, i, k]
+                    lv = vd[b, k] if lsrc is None else lsrc[b, i, 3 + k]
+                    o[L.LEADER_ERROR + k] = y[k] - lp - offsets[i, k] + mean_offset[k]  # (13)
+                    o[L.LEADER_VELOCITY + k] = y[3 + k] - lv
                 else:
                     o[L.LEADER_ERROR + k] = 0.0
                     o[L.LEADER_VELOCITY + k] = 0.0
@@ -181,7 +182,7 @@ def _observe(
             for s in range(K):
                 base = base_n + L.SLOT * s
                 j = neighbors[g, i, s]
-                if mask[g, i, s] and alive[b, j]:
+                if mask[g, i, s] and (alive is None or alive[b, j]):
                     yj = nsrc[b, nidx[g, i, s]]
                     o[base + L.SLOT_MASK] = 1.0
                     o[base + L.SLOT_WEIGHT] = weights[g, i, s]
@@ -244,23 +245,9 @@ class Observer:
             self._neighbors, self._weights = comms.neighbors, comms.weights
             self._mask, self._leader = comms.mask, comms.leader
             self._source_index = np.ascontiguousarray(comms.source_index)
-        self._one_graph: dict[int, np.ndarray] = {}
-        self._everyone: dict[tuple[int, int], np.ndarray] = {}
         self._reference = scenario.reference
         std = layout.noise_std(scenario.sensor_noise)
         self._noise = std if np.any(std > 0) else None
-
-    def _all_alive(self, batch: int, n: int) -> np.ndarray:
-        a = self._everyone.get((batch, n))
-        if a is None:
-            a = self._everyone[(batch, n)] = np.ones((batch, n), dtype=bool)
-        return a
-
-    def _graph_zero(self, batch: int) -> np.ndarray:
-        g = self._one_graph.get(batch)
-        if g is None:
-            g = self._one_graph[batch] = np.zeros(batch, np.int64)
-        return g
 
     def __call__(
         self,
@@ -287,8 +274,7 @@ class Observer:
         B = x.shape[0]
         out = np.empty((*x.shape[:2], self.layout.size), dtype=self.dtype)
         if self.comms is None:
-            graph, nsrc = self._graph_zero(B), x
-            lsrc = np.concatenate([pd, vd], axis=1)[:, None, :]
+            graph, nsrc, lsrc = None, x, None
         else:
             if received is None or ages is None:
                 raise ValueError("this scenario has comms faults: pass what the agents received")
@@ -308,7 +294,7 @@ class Observer:
             nsrc,
             self._source_index,
             lsrc,
-            self._all_alive(B, x.shape[1]) if alive is None else alive,
+            alive,
             u_real,
             prev_action,
             self.layout.absolute,

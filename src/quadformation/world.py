@@ -910,16 +910,19 @@ def _errors_and_crash(
 ):  # pragma: no cover - compiled  # fmt: skip
     # alive (B, n): agents still in the team (not dropped out); failed (B, n): agents
     # whose failure spares the team: one that would crash leaves instead (leave).
+    # Without [[failures]] all three are None, and numba compiles those branches out.
     nb, na = x.shape[0], x.shape[1]
     cos_tilt_limit = math.cos(min(tilt_limit, math.pi))  # limits >= 180° never trigger
     for b in prange(nb):
-        n_alive = 0
-        for i in range(na):
-            n_alive += 1 if alive[b, i] else 0
+        n_alive = na
+        if alive is not None:
+            n_alive = 0
+            for i in range(na):
+                n_alive += 1 if alive[b, i] else 0
         acc = 0.0
         for e in range(edges.shape[0]):
             i, j = edges[e, 0], edges[e, 1]
-            if not (alive[b, i] and alive[b, j]):
+            if alive is not None and not (alive[b, i] and alive[b, j]):
                 continue
             for k in range(3):
                 d = (x[b, i, k] - offsets[i, k]) - (x[b, j, k] - offsets[j, k])
@@ -932,7 +935,7 @@ def _errors_and_crash(
                 c1 += x[b, i, 1]
                 c2 += x[b, i, 2]
             d0, d1, d2 = c0 / na - pd[b, 0], c1 / na - pd[b, 1], c2 / na - pd[b, 2]
-        else:
+        elif alive is not None:
             # The remaining agents' slots: their centroid should be at χ_d plus the
             # mean of their offsets minus the mean of all (the slots stay put).
             o0, o1, o2 = 0.0, 0.0, 0.0
@@ -954,8 +957,9 @@ def _errors_and_crash(
         finite = True
         min_cos_tilt, max_dist, min_z = 1.0, 0.0, math.inf
         for i in range(na):
-            leave[b, i] = False
-            if not alive[b, i]:
+            if leave is not None:
+                leave[b, i] = False
+            if alive is not None and not alive[b, i]:
                 continue
             fin = True
             for k in range(x.shape[2]):
@@ -969,7 +973,7 @@ def _errors_and_crash(
                 dd += dk * dk
             dist = math.sqrt(dd)
             z = x[b, i, 2]
-            if failed[b, i]:
+            if failed is not None and leave is not None and failed[b, i]:
                 if not fin or ct < cos_tilt_limit or dist > bound or (has_ground and z < ground):
                     leave[b, i] = True
                 continue
@@ -1028,15 +1032,11 @@ def assess(
     if edges is None:
         edges = scenario.topology.edges()
     term = scenario.termination
-    nb, na = state.batch, scenario.n_agents
+    nb = state.batch
     e_f, e_c = np.empty(nb), np.empty(nb)
     reason = np.zeros(nb, dtype=np.int64)
-    if alive is None:
-        alive = np.ones((nb, na), dtype=bool)
-    if failed is None:
-        failed = np.zeros((nb, na), dtype=bool)
-    if leave is None:
-        leave = np.zeros((nb, na), dtype=bool)
+    if alive is None and (failed is not None or leave is not None):
+        raise ValueError("failed and leave need alive")
     offsets = np.ascontiguousarray(scenario.offsets, dtype=np.float64)
     _ERRORS_AND_CRASH[nb >= PARALLEL_BATCH](
         state.x,
