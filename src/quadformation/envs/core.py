@@ -216,6 +216,8 @@ class FormationCore:
         self.rngs = world.generators(None, batch)
         self.state: world.WorldState | None = None
         self.prev_action = np.zeros((batch, self.n_agents, self.actions.dim), dtype=np.float32)
+        # The last step's times and χ_d, χ̇_d, χ̈_d there (global_state reuses them).
+        self._reference_at: tuple[np.ndarray, tuple] | None = None
 
     # -- reset -------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
@@ -343,6 +345,7 @@ class FormationCore:
         )
         self.prev_action[:] = a
         reference = self.scenario.reference(s.t)  # once per step
+        self._reference_at = (s.t.copy(), reference)
         if self.comms is not None:
             leader = np.concatenate([reference[0], reference[1]], axis=1)
             self.comms.advance(s.steps, s.x, leader, s.t, self.rngs)
@@ -494,21 +497,16 @@ class FormationCore:
         return np.where(gap.min(axis=(1, 2)) < radius, int(CrashCode.COLLISION), 0)
 
     def global_state(self) -> Float32Array:
-        """(B, 12n + 6) float32: every agent's [p, v, Φ, Φ̇], then χ_d and χ̇_d."""
+        """(B, 12n + 6) float32: every agent's [p, v, Φ, Φ̇], then χ_d and χ̇_d; an entry
+        that is not finite in float32 (a diverged plant) is 0."""
         s = self._require()
-        pd, vd, _ = self.scenario.reference(s.t)
-        flat = s.x.reshape(self.batch, -1)
-        cols = flat.shape[1]
-        # Written as float32 in place, and cleaned only where something is not finite:
-        # the same values as concatenating in float64 and converting (a third of
-        # the time at B = 4096).
-        out = np.empty((self.batch, cols + 6), np.float32)
-        with np.errstate(over="ignore"):  # past float32's range: inf, zeroed below
-            out[:, :cols] = flat
-        out[:, cols : cols + 3] = pd
-        out[:, cols + 3 :] = vd
-        if not np.isfinite(out).all():
-            np.nan_to_num(out, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        cached = self._reference_at
+        if cached is not None and np.array_equal(cached[0], s.t):
+            pd, vd = cached[1][0], cached[1][1]  # the step's own evaluation
+        else:
+            pd, vd, _ = self.scenario.reference(s.t)
+        out = np.empty((self.batch, s.x.shape[1] * s.x.shape[2] + 6), np.float32)
+        _global_state(s.x, pd, vd, out)
         return out
 
 
@@ -518,6 +516,24 @@ OBS_DTYPES = ("float32", "float64")
 #: ``failed`` codes of :meth:`FormationCore.failure_info`.
 FAILED_MOTOR_OUT = 1
 FAILED_DROP_OUT = 2
+
+
+@njit(cache=True)
+def _global_state(x, pd, vd, out):  # pragma: no cover - compiled
+    """``out[b]`` = env b's agents' states, then pd[b], vd[b], each cast to float32 and
+    0 where the float32 value is not finite (NaN, inf, or past float32's range)."""
+    nb = x.shape[0]
+    flat = x.reshape(nb, -1)  # a view: x is C-contiguous
+    cols = flat.shape[1]
+    inf = np.float32(np.inf)
+    for b in range(nb):
+        for j in range(cols):  # one flat loop, so that LLVM packs it
+            f = np.float32(flat[b, j])
+            out[b, j] = f if abs(f) < inf else np.float32(0.0)  # NaN compares False
+        for k in range(3):
+            f, g = np.float32(pd[b, k]), np.float32(vd[b, k])
+            out[b, cols + k] = f if abs(f) < inf else np.float32(0.0)
+            out[b, cols + 3 + k] = g if abs(g) < inf else np.float32(0.0)
 
 
 def error_caps(scenario: Scenario, edges: np.ndarray | None = None) -> tuple[float, float]:

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from numba import njit
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
@@ -253,24 +254,28 @@ class FormationTorchRLEnv(EnvBase):
         """The step's (or reset's) tensordict from the core's arrays, on the env's device."""
         B, n = self.core.batch, self.n_agents
         as_tensor = torch.from_numpy
-        term = as_tensor(last["terminated"]).reshape(B, 1)
-        trunc = as_tensor(last["truncated"]).reshape(B, 1)
-        done = term | trunc
-        per_agent = (B, n, 1)
+        # Every per-agent copy of the env-level entries in one compiled pass (numpy's
+        # repeat and casts, one array at a time, were most of the step's overhead).
+        flags, per_agent, codes, errors, reward = _per_agent_outputs(
+            last["terminated"],
+            last["truncated"],
+            last["crash_code"],
+            last["formation_error"],
+            last["centroid_error"],
+            np.zeros((B, n)) if rewards is None else rewards,
+            n,
+        )
+        flags_t, per_agent_t = as_tensor(flags), as_tensor(per_agent)
         agents = {
             "observation": as_tensor(last["obs"]),
-            "done": done.unsqueeze(1).expand(per_agent).clone(),
-            "terminated": term.unsqueeze(1).expand(per_agent).clone(),
-            "truncated": trunc.unsqueeze(1).expand(per_agent).clone(),
+            "done": per_agent_t[0],
+            "terminated": per_agent_t[1],
+            "truncated": per_agent_t[2],
             "info": TensorDict(
                 {
-                    "crash_code": as_tensor(np.repeat(last["crash_code"][:, None], n, axis=1)),
-                    "formation_error": as_tensor(
-                        np.repeat(last["formation_error"].astype(np.float32)[:, None], n, axis=1)
-                    ),
-                    "centroid_error": as_tensor(
-                        np.repeat(last["centroid_error"].astype(np.float32)[:, None], n, axis=1)
-                    ),
+                    "crash_code": as_tensor(codes),
+                    "formation_error": as_tensor(errors[0]),
+                    "centroid_error": as_tensor(errors[1]),
                     "saturated": as_tensor(np.array(last["saturated"], dtype=bool)),
                     **self._comms_tensors(),
                 },
@@ -278,18 +283,41 @@ class FormationTorchRLEnv(EnvBase):
             ),
         }
         if rewards is not None:
-            agents["reward"] = as_tensor(rewards.astype(np.float32)).reshape(per_agent)
+            agents["reward"] = as_tensor(reward)
         out = TensorDict(
             {
                 GROUP: TensorDict(agents, batch_size=(B, n)),
                 "state": as_tensor(self.core.global_state()),
-                "done": done,
-                "terminated": term.clone(),
-                "truncated": trunc.clone(),
+                "done": flags_t[0],
+                "terminated": flags_t[1],
+                "truncated": flags_t[2],
             },
             batch_size=(B,),
         )
         return out if self._on_cpu else out.to(self.device)
+
+
+@njit(cache=True)
+def _per_agent_outputs(term, trunc, code, e_f, e_c, rewards, n):  # pragma: no cover
+    """Fresh arrays of the env-level flags (3, B, 1) [done, terminated, truncated],
+    their per-agent copies (3, B, n, 1), the crash codes (B, n), the errors
+    (2, B, n) float32 and the rewards (B, n, 1) float32."""
+    nb = term.shape[0]
+    flags = np.empty((3, nb, 1), np.bool_)
+    per_agent = np.empty((3, nb, n, 1), np.bool_)
+    codes = np.empty((nb, n), np.int64)
+    errors = np.empty((2, nb, n), np.float32)
+    reward = np.empty((nb, n, 1), np.float32)
+    for b in range(nb):
+        t, u = term[b], trunc[b]
+        flags[0, b, 0], flags[1, b, 0], flags[2, b, 0] = t or u, t, u
+        f, c = np.float32(e_f[b]), np.float32(e_c[b])
+        for i in range(n):
+            per_agent[0, b, i, 0], per_agent[1, b, i, 0], per_agent[2, b, i, 0] = t or u, t, u
+            codes[b, i] = code[b]
+            errors[0, b, i], errors[1, b, i] = f, c
+            reward[b, i, 0] = np.float32(rewards[b, i])
+    return flags, per_agent, codes, errors, reward
 
 
 def make_torchrl_env(
