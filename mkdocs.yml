@@ -14,6 +14,7 @@ nav:
   - Ray (benchmarks on a cluster): ray.md
   - Scenarios: scenarios.md
   - Communication faults: faults.md
+  - The expert across a family: family.md
   - Reproduction of the paper: reproduction.md
   - Policy benchmark: benchmark.md
   - Performance: performance.md

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -570,6 +571,52 @@ def faults_table(path: Path | None = None) -> str:
     return "\n".join(out)
 
 
+def family_tables(path: Path | None = None) -> str:
+    """The committed family run (``quadformation family``): solved by graph and size,
+    and the five worst members."""
+    report = json.loads((path or BENCH_RESULTS / "family.json").read_text(encoding="utf-8"))
+    members = report["members"]
+
+    def share(sel: list[dict[str, Any]]) -> str:
+        return f"{sum(m['solved'] for m in sel)} / {len(sel)}" if sel else "—"
+
+    out = [
+        f"**Solved: {report['solved_fraction']:.0%} of {report['draws']} draws** "
+        f"(seeds {report['seed']} to {report['seed'] + report['draws'] - 1}).",
+        "",
+    ]
+    out += _head("graph", "n = 4–6", "n = 7–9", "n = 10–12", "all")
+    for graph in ("chain", "ring", "random"):
+        g = [m for m in members if m["graph"] == graph]
+        cells = [
+            share([m for m in g if lo <= m["n_agents"] <= hi])
+            for lo, hi in ((4, 6), (7, 9), (10, 12))
+        ]
+        out.append(_row(graph, *cells, share(g)))
+    crashed = sum(1 for m in members if m["crash_reason"])
+    out += [
+        "",
+        f"Crashed: {crashed} of {report['draws']}. The five worst (largest final error):",
+        "",
+    ]
+    out += _head("seed", "n", "graph", "leaders", "wind (m/s²)", "final E_f (m)", "final E_c (m)")
+
+    def worst(m: dict[str, Any]) -> float:
+        return max(
+            m["formation_error_rms_final"] or math.inf, m["centroid_error_rms_final"] or math.inf
+        )
+
+    for m in sorted(members, key=worst, reverse=True)[:5]:
+        wind = "[" + ", ".join(f"{w:.2f}" for w in m["wind"]) + "]"
+        out.append(
+            _row(
+                m["seed"], m["n_agents"], m["graph"], m["leaders"], wind,
+                f"{m['formation_error_rms_final']:.3g}", f"{m['centroid_error_rms_final']:.3g}",
+            )
+        )  # fmt: skip
+    return "\n".join(out)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -637,6 +684,7 @@ _LIVE = {
     "<!-- live:scenario-schema -->": _scenario_schema,
     "<!-- live:bench-targets -->": bench_targets_table,
     "<!-- live:faults -->": lambda: faults_table(),
+    "<!-- live:family -->": lambda: family_tables(),
 }
 
 

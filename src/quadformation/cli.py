@@ -113,6 +113,17 @@ def _faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _family(args: argparse.Namespace) -> int:
+    from .family import run
+
+    report = run(
+        args.out, draws=args.draws, seed=args.seed, backend=args.backend, address=args.address
+    )
+    print(f"solved {report['solved_fraction']:.0%} of {report['draws']} draws")
+    print(f"wrote {Path(args.out) / 'family.json'}")
+    return 0
+
+
 def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -235,6 +246,18 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
     f.add_argument("--address", default=None, help="as for benchmark")
     f.set_defaults(func=_faults)
+
+    fam = sub.add_parser(
+        "family",
+        help="the expert on a generated family of scenarios (n 4-12, ring/chain/random graphs, "
+        "wind, random starts): the fraction solved (family.json)",
+    )
+    fam.add_argument("--out", default="results/family", help="output directory")
+    fam.add_argument("--draws", type=int, default=100, help="members drawn (default: 100)")
+    fam.add_argument("--seed", type=int, default=0, help="member k is drawn from seed + k")
+    fam.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
+    fam.add_argument("--address", default=None, help="as for benchmark")
+    fam.set_defaults(func=_family)
 
     v = sub.add_parser(
         "render",
