@@ -685,6 +685,9 @@ _LIVE = {
     "<!-- live:bench-targets -->": bench_targets_table,
     "<!-- live:faults -->": lambda: faults_table(),
     "<!-- live:family -->": lambda: family_tables(),
+    "<!-- live:family-weight-0.5 -->": lambda: family_tables(
+        BENCH_RESULTS / "family_graph_weight_0.5.json"
+    ),
 }
 
 

@@ -52,6 +52,22 @@ def test_committed_members_recompute(index: int) -> None:
     assert report["solved_fraction"] == sum(m["solved"] for m in report["members"]) / 100
 
 
+def test_the_graph_weight_run_draws_the_same_members() -> None:
+    base = json.loads(COMMITTED.read_text("utf-8"))
+    half = json.loads(COMMITTED.with_name("family_graph_weight_0.5.json").read_text("utf-8"))
+    assert half["graph_weight"] == 0.5 and base["graph_weight"] == 1.0
+    same = ("seed", "n_agents", "graph", "leaders", "wind")
+    assert [{k: m[k] for k in same} for m in half["members"]] == [
+        {k: m[k] for k in same} for m in base["members"]
+    ]
+    assert family.draw_scenario(3, 0.5).topology.weights.max() == 0.5
+    (got,) = family.run(None, draws=1, seed=2, graph_weight=0.5)["members"]
+    want = half["members"][2]
+    assert got["centroid_error_rms_final"] == pytest.approx(
+        want["centroid_error_rms_final"], rel=1e-6
+    )
+
+
 def test_bad_draws_are_refused() -> None:
     with pytest.raises(ValueError, match="draws=0: expected a whole number >= 1"):
         family.run(None, draws=0)

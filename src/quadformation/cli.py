@@ -117,7 +117,12 @@ def _family(args: argparse.Namespace) -> int:
     from .family import run
 
     report = run(
-        args.out, draws=args.draws, seed=args.seed, backend=args.backend, address=args.address
+        args.out,
+        draws=args.draws,
+        seed=args.seed,
+        graph_weight=args.graph_weight,
+        backend=args.backend,
+        address=args.address,
     )
     print(f"solved {report['solved_fraction']:.0%} of {report['draws']} draws")
     print(f"wrote {Path(args.out) / 'family.json'}")
@@ -255,6 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
     fam.add_argument("--out", default="results/family", help="output directory")
     fam.add_argument("--draws", type=int, default=100, help="members drawn (default: 100)")
     fam.add_argument("--seed", type=int, default=0, help="member k is drawn from seed + k")
+    fam.add_argument(
+        "--graph-weight",
+        type=float,
+        default=1.0,
+        help="every edge's weight a_ij (the family's: 1); the same members are drawn",
+    )
     fam.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
     fam.add_argument("--address", default=None, help="as for benchmark")
     fam.set_defaults(func=_family)

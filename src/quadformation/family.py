@@ -40,13 +40,16 @@ CUBE = 10.0  # m, edge of the start cube
 DURATION = 60.0  # s
 
 
-def draw_spec(seed: int) -> dict[str, Any]:
-    """The scenario mapping of family member ``seed`` (see the module docstring)."""
+def draw_spec(seed: int, graph_weight: float = 1.0) -> dict[str, Any]:
+    """The scenario mapping of family member ``seed`` (see the module docstring).
+
+    ``graph_weight``: every edge's weight a_ij (the family's is 1); the draws do
+    not depend on it, so a study of it compares the same members."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(N_RANGE[0], N_RANGE[1] + 1))
     graph = str(rng.choice(GRAPHS))
     leaders = sorted(int(i) for i in rng.choice(n, size=int(rng.integers(1, 3)), replace=False))
-    topology: dict[str, Any] = {"kind": graph, "leader": leaders}
+    topology: dict[str, Any] = {"kind": graph, "leader": leaders, "weight": graph_weight}
     if graph == "random":
         topology.update(
             edge_probability=float(rng.uniform(0.2, 0.5)), seed=int(rng.integers(2**31))
@@ -72,9 +75,9 @@ def draw_spec(seed: int) -> dict[str, Any]:
     }
 
 
-def draw_scenario(seed: int) -> Scenario:
+def draw_scenario(seed: int, graph_weight: float = 1.0) -> Scenario:
     """Family member ``seed`` as a validated :class:`~quadformation.scenario.Scenario`."""
-    return Scenario.from_dict(draw_spec(seed))
+    return Scenario.from_dict(draw_spec(seed, graph_weight))
 
 
 def run(
@@ -82,6 +85,7 @@ def run(
     *,
     draws: int = 100,
     seed: int = 0,
+    graph_weight: float = 1.0,
     backend: str = "local",
     address: str | None = None,
 ) -> dict[str, Any]:
@@ -89,12 +93,15 @@ def run(
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
         raise ValueError(f"draws={draws!r}: expected a whole number >= 1")
     seeds = [seed + k for k in range(draws)]
-    jobs = [PairJob(draw_scenario(s), f"family_{s}", "expert", "expert", 1, s) for s in seeds]
+    jobs = [
+        PairJob(draw_scenario(s, graph_weight), f"family_{s}", "expert", "expert", 1, s)
+        for s in seeds
+    ]
     results = backends.run(run_pair, jobs, backend=backend, address=address)
     members = []
     for s, (row, _) in zip(seeds, results, strict=True):
         ep = row["per_episode"][0]
-        spec = draw_spec(s)
+        spec = draw_spec(s, graph_weight)
         solved = ep["convergence_time"] is not None and not ep["crashed"]
         members.append(
             {
@@ -113,6 +120,7 @@ def run(
     report = {
         "draws": draws,
         "seed": seed,
+        "graph_weight": graph_weight,
         "solved_fraction": sum(m["solved"] for m in members) / draws,
         "members": members,
     }
