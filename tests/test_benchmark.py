@@ -367,3 +367,21 @@ def test_summarize_and_t_quantiles(monkeypatch: pytest.MonkeyPatch) -> None:
     if student_t is not None:
         want = [float(student_t.ppf(p, df)) for df in range(1, 31)]
         assert table == pytest.approx(want, rel=1e-6)
+
+
+def test_suite_hash_follows_the_suites_content(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert bm.suite_hash("heldout") == bm.suite_hash("heldout")
+    assert bm.suite_hash("heldout") != bm.suite_hash("validation")
+    held = set(bm.SUITES["heldout"])
+    assert not held & set(bm.SUITES["validation"]) and not held & {"train_mix"}
+    src = Path(__file__).resolve().parents[1] / "envs" / "heldout_chain10.toml"
+    copy = tmp_path / "heldout_chain10.toml"
+    copy.write_text(src.read_text(encoding="utf-8"), encoding="utf-8")
+    monkeypatch.setitem(bm.SUITES, "heldout", [str(copy)])
+    before = bm.suite_hash("heldout")
+    copy.write_text(copy.read_text().replace("duration = 40.0", "duration = 41.0"))
+    assert bm.suite_hash("heldout") != before
+    with pytest.raises(ValueError, match="suite='all'"):
+        bm.suite_hash("all")

@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import hashlib
 import json
 import logging
 import math
@@ -151,6 +152,12 @@ SUITES: dict[str, list[str]] = {
         "faults_drop_out",
         "faults_lost_leader",
     ],
+    # Held out from training (written before any learned policy was trained on the
+    # suites it holds out from; its hash goes into the weights' JSON): new team sizes,
+    # graphs, wind and starts. Never used to choose anything.
+    "heldout": ["heldout_ring6_wind", "heldout_chain10", "heldout_star5_gusts"],
+    # For choosing hyper-parameters and scales; never reported as a result.
+    "validation": ["validation_ring4_wind", "validation_paper_far"],
     "all": list_scenarios(),
 }
 
@@ -225,6 +232,23 @@ def resolve_scenarios(scenarios: str | Sequence[str | Path | Scenario]) -> list[
     if not out:
         raise ValueError("no scenarios given")
     return out
+
+
+def suite_hash(name: str) -> str:
+    """SHA-256 of a suite's scenarios, as validated (``Scenario.spec``, in suite order).
+
+    A learned policy's JSON records the hash of the held-out suite it was kept
+    away from, so a later edit to that suite shows (``docs/benchmark.md``).
+    """
+    if name not in SUITES or name == "all":
+        raise ValueError(
+            f"suite={name!r}: expected one of {sorted(k for k in SUITES if k != 'all')}"
+        )
+    digest = hashlib.sha256()
+    for member in SUITES[name]:
+        spec = load_scenario(member).spec
+        digest.update(json.dumps(spec, sort_keys=True, default=repr).encode())
+    return digest.hexdigest()
 
 
 def _scenario_label(sc: str | Scenario) -> str:
