@@ -33,6 +33,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
+from quadformation.benchmark import suite_hash
 from quadformation.envs.residual import ResidualVecEnv
 from quadformation.learn import ErrorResidualPolicy, policy_kwargs_for
 
@@ -77,10 +78,11 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--policy",
-        default="error",
+        default=None,
         choices=["error", "mlp"],
-        help="residual network: 'error' (quadformation.learn.ErrorResidualPolicy, zero at\n"
-        "the formation) or 'mlp' (SB3's MlpPolicy on the whole observation)",
+        help="network: 'error' (quadformation.learn.ErrorResidualPolicy, zero at the\n"
+        "formation) or 'mlp' (SB3's MlpPolicy on the whole observation); default:\n"
+        "'error' for the residual, 'mlp' with --scratch",
     )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
@@ -92,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     if args.scratch:
         args.hold = 1  # the learner acts every period
+    if args.policy is None:
+        args.policy = "mlp" if args.scratch else "error"
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -116,9 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     # statistics are frozen into the JSON at the end and applied by the
     # benchmark's loader. The residual wrapper's expert sits inside and sees
     # raw observations, as does the 'error' actor (it scales them itself).
-    normalize = not args.raw_obs and (args.scratch or args.policy == "mlp")
+    normalize = not args.raw_obs and args.policy == "mlp"
     env = VecNormalize(VecMonitor(env), norm_obs=normalize, norm_reward=True, gamma=args.gamma)
-    if args.scratch or args.policy == "mlp":
+    if args.policy == "mlp":
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
         policy, policy_kwargs = ErrorResidualPolicy, policy_kwargs_for(venv.core.layout)
@@ -167,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
                       "penalty", "raw_obs", "policy")
         },
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
+        # The held-out suite this model was kept away from, as it stood (docs/benchmark.md).
+        "heldout_hash": suite_hash("heldout"),
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
