@@ -152,6 +152,7 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         absolute_observations: bool = False,
         acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
         max_cycles: int | None = None,
+        observation_dtype: str = "float32",
         render_mode: str | None = None,
         **scenario_overrides: Any,
     ) -> None:
@@ -173,6 +174,7 @@ class FormationEnv(RenderingMixin, ParallelEnv):
             absolute_observations=absolute_observations,
             acceleration_scale=acceleration_scale,
             max_cycles=max_cycles,
+            observation_dtype=observation_dtype,
             **scenario_overrides,
         )
         self.scenario = self.core.scenario
