@@ -172,3 +172,17 @@ def test_env_b_of_a_batch_is_the_env_alone_with_failures() -> None:
         np.testing.assert_array_equal(rb[2][2], ra[2][0])
         for key in ("alive", "failed", "formation_error", "link_up"):
             np.testing.assert_array_equal(rb[6][key][2], ra[6][key][0], err_msg=key)
+
+
+def test_with_comms_a_departed_drones_links_go_silent() -> None:
+    F = [{"agent": 2, "time": 0.1, "kind": "drop_out"}]
+    sc = load_scenario("paper", failures=F, comms={"delay": 0.01})
+    core = build_core(sc, 1)
+    rec = _fly(core, 30)
+    (s,) = np.flatnonzero(sc.topology.mask[1] & (sc.topology.neighbors[1] == 2))
+    for k, r in enumerate(rec):
+        info = r[6]
+        if 0.01 * k >= 0.1 + 0.01:  # from the period after it left
+            assert not info["link_up"][0, 1, s]
+            assert info["data_age"][0, 1, s] > info["data_age"][0, 0, 0]  # ages, agent 0's not
+    assert rec[-1][6]["data_age"][0, 1, s] == pytest.approx(0.01 * 20, abs=0.015)

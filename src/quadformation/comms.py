@@ -183,11 +183,14 @@ class CommsState:
         leader: FloatArray,
         t: FloatArray,
         rngs: Sequence[np.random.Generator],
+        alive: np.ndarray | None = None,
     ) -> None:
         """Period ``steps`` (B,) has just been reached: switch graphs, broadcast, deliver.
 
         ``x`` (B, n, 12) is the plant state and ``leader`` (B, 6) χ_d, χ̇_d at the
         envs' times ``t``; env b draws its losses and switches from ``rngs[b]``.
+        ``alive`` (B, n), with ``[[failures]]``: a drone that has left the team sends
+        nothing, so its links deliver nothing and their data age.
         """
         m = self.model
         B = len(steps)
@@ -208,6 +211,8 @@ class CommsState:
         active = m.active[self.graph] & m.union_mask  # (B, n, KU)
         sent_at = steps[:, None, None] - self.link_delay
         ok = active & (sent_at >= 0)
+        if alive is not None:
+            ok &= alive[b[:, None, None], m.union[None, :, :]]
         if m.packet_loss > 0:
             keep = np.stack([rng.random((n, KU)) for rng in rngs]) >= m.packet_loss
             ok &= keep

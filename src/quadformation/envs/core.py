@@ -348,7 +348,8 @@ class FormationCore:
         self._reference_at = (s.t.copy(), reference)
         if self.comms is not None:
             leader = np.concatenate([reference[0], reference[1]], axis=1)
-            self.comms.advance(s.steps, s.x, leader, s.t, self.rngs)
+            alive = self.alive if failures else None
+            self.comms.advance(s.steps, s.x, leader, s.t, self.rngs, alive)
         if failures:
             s.x[gone] = frozen
             e_f, e_c, code = self._assess_with_failures(reference[0])
