@@ -67,6 +67,23 @@ def _policy_names() -> list[str]:
     return policy_names()
 
 
+def _add_backend_arguments(parser: argparse.ArgumentParser, jobs: str) -> None:
+    """``--backend`` and ``--address`` of a study whose jobs ``quadformation.backends`` runs."""
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help=f"where {jobs} run: in this process, or one Ray task each "
+        "(needs the ray extra; same results) (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="with --backend ray: the cluster to join ('auto' on one of its nodes, or "
+        "host:6379); default: a local Ray",
+    )
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
@@ -221,19 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--out", default="results/benchmark", help="output directory (default: %(default)s)"
     )
-    b.add_argument(
-        "--backend",
-        choices=BACKENDS,
-        default="local",
-        help="where the (scenario, policy) pairs run: in this process, or one Ray task each "
-        "(needs the ray extra; same results) (default: %(default)s)",
-    )
-    b.add_argument(
-        "--address",
-        default=None,
-        help="with --backend ray: the cluster to join ('auto' on one of its nodes, or "
-        "host:6379); default: a local Ray",
-    )
+    _add_backend_arguments(b, "the (scenario, policy) pairs")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_benchmark)
 
@@ -247,9 +252,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument("--episodes", type=int, default=4, help="episodes per point (default: 4)")
     f.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
-    f.add_argument("--quick", action="store_true", help="12 s episodes instead of 30 s (smoke run)")
-    f.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
-    f.add_argument("--address", default=None, help="as for benchmark")
+    f.add_argument(
+        "--quick", action="store_true", help="12 s episodes instead of the paper's 40 s (smoke run)"
+    )
+    _add_backend_arguments(f, "the sweep's points")
     f.set_defaults(func=_faults)
 
     fam = sub.add_parser(
@@ -266,8 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="every edge's weight a_ij (the family's: 1); the same members are drawn",
     )
-    fam.add_argument("--backend", choices=BACKENDS, default="local", help="as for benchmark")
-    fam.add_argument("--address", default=None, help="as for benchmark")
+    _add_backend_arguments(fam, "the members")
     fam.set_defaults(func=_family)
 
     v = sub.add_parser(
