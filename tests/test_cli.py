@@ -29,3 +29,14 @@ def test_render_gif_headless(tmp_path: Path) -> None:
     out = tmp_path / "run.gif"
     assert main(["render", "--scenario", "paper", "--seconds", "0.5", "--out", str(out)]) == 0
     assert out.stat().st_size > 0
+
+
+def test_render_flies_on_after_a_drone_leaves(tmp_path: Path) -> None:
+    src = Path(__file__).resolve().parents[1] / "envs" / "faults_drop_out.toml"
+    scenario = tmp_path / "early_drop.toml"
+    scenario.write_text(src.read_text().replace("time = 10.0", "time = 0.1"))
+    out = tmp_path / "drop.gif"
+    argv = ["render", "--scenario", str(scenario), "--seconds", "0.3", "--out", str(out)]
+    assert main(argv) == 0
+    assert out.stat().st_size > 0
+

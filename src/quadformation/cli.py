@@ -163,9 +163,11 @@ def _render(args: argparse.Namespace) -> int:
     # Record the whole rollout first, so the video's axes can hold all of it.
     states = [env.core.state.x[0].copy()]
     times = [float(env.core.state.t[0])]
+    zeros = np.zeros(env.core.layout.size, env.core.obs_dtype)
     while env.agents:
-        acts = policy.act(np.stack([obs[a] for a in agents]))
-        obs, *_ = env.step({a: acts[i] for i, a in enumerate(agents)})
+        # A drone that left the team ([[failures]]) has no observation and takes no action.
+        acts = policy.act(np.stack([obs.get(a, zeros) for a in agents]))
+        obs, *_ = env.step({a: acts[i] for i, a in enumerate(agents) if a in env.agents})
         if env.agents:
             states.append(env.core.state.x[0].copy())
             times.append(float(env.core.state.t[0]))
