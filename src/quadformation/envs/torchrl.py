@@ -230,7 +230,7 @@ class FormationTorchRLEnv(EnvBase):
         return self._pack(last, rewards)
 
     # -- numpy -> tensordict -----------------------------------------------------------------
-    def _comms_tensors(self) -> dict[str, torch.Tensor]:
+    def _fault_tensors(self) -> dict[str, torch.Tensor]:
         """The comms and failure infos of the core's current state (none without
         [comms] and [[failures]])."""
         core = self.core
@@ -277,7 +277,7 @@ class FormationTorchRLEnv(EnvBase):
                     "formation_error": as_tensor(errors[0]),
                     "centroid_error": as_tensor(errors[1]),
                     "saturated": as_tensor(np.array(last["saturated"], dtype=bool)),
-                    **self._comms_tensors(),
+                    **self._fault_tensors(),
                 },
                 batch_size=(B, n),
             ),
