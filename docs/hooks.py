@@ -240,6 +240,11 @@ _GAIN_KEYS = {
     "linear_bandwidth": ("rad/s", "ω of the linear tracking differentiator, > 0"),
     "psi_d": ("rad", "desired yaw ψ_d, any finite number"),
     "tilt_limit_deg": ("deg", "cone limit on the thrust vector of (26) in [0, 90); 0: none"),
+    "pitch_formula": (
+        "",
+        "θ_d of (26): `atan2` (keeps the quadrant) or `arctan`, the paper's printed "
+        "arctan(·/(u_r + g)), which differs only without a cone and when u_r + g < 0",
+    ),
     "position_observer": ("", "compensate δ̂ in (23); `false`: the no-observer ablation"),
     "attitude_observer": ("", "compensate d̂' in (32); `false`: the no-observer ablation"),
 }

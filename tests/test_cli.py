@@ -39,4 +39,3 @@ def test_render_flies_on_after_a_drone_leaves(tmp_path: Path) -> None:
     argv = ["render", "--scenario", str(scenario), "--seconds", "0.3", "--out", str(out)]
     assert main(argv) == 0
     assert out.stat().st_size > 0
-

@@ -66,7 +66,7 @@ _PACKAGE = Path(__file__).resolve().parent
 _COMPILED_MARKERS = ("njit", "inlined", "calls_helpers", "serial_and_threaded", "intrinsic")
 #: Modules with no compiled code whose constants numba freezes into the kernels
 #: (state columns, observation offsets): their edits must recompile too.
-FROZEN_CONSTANTS = ("_types.py", "_obs_layout.py")
+FROZEN_CONSTANTS = ("_types.py", "_obs_layout.py", "_packed.py")
 
 
 def compiled_sources() -> list[Path]:

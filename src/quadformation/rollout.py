@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from ._packed import IL_DHAT
 from ._types import FloatArray
 from .actions import DEFAULT_ACCELERATION_SCALE
 from .codes import CRASH_REASONS
@@ -241,9 +242,9 @@ def simulate(
         if expert is not None:
             clipped += int(expert.clipped.sum())
             # After its call at sample k the expert holds its estimates for time t_k.
-            log["delta_hat"][k] = expert._state[:, 3:6]
+            log["delta_hat"][k] = expert.delta_hat
             if core.mode == "thrust_torque":
-                log["dprime_hat"][k] = expert._state[:, 12:15]
+                log["dprime_hat"][k] = expert.dprime_hat
         obs, _, term, _, info = core.step(action)
         sat += int(info["saturated"].sum())
         thrust[k] = s.applied[0, :, 0]
@@ -255,7 +256,7 @@ def simulate(
         log["delta_true"][k + 1] = s.lumped_position[0]
         log["dprime_true"][k + 1] = s.lumped_attitude[0]
         if core.mode == "acceleration":
-            log["dprime_hat"][k + 1] = s.ctrl[0, :, 3:6]
+            log["dprime_hat"][k + 1] = s.ctrl[0, :, IL_DHAT : IL_DHAT + 3]
         record(k + 1)
         e_f[k + 1] = info["formation_error_measured"][0]  # computed by the step itself
         e_c[k + 1] = info["centroid_error_measured"][0]

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
+from . import _packed as P
 from . import _vmath as vm
 from . import dynamics, metrics
 from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
@@ -73,8 +74,9 @@ MODES = {
 }
 COMMAND_DIM = {MODE_ACCEL: 3, MODE_ACCEL_IDEAL: 3, MODE_THRUST_TORQUE: 4}
 
-# Inner-loop state per agent: [ω̂ (3), d̂' (3), differentiator z (3 axes × 3), initialised].
-CTRL_DIM = 16
+# Inner-loop state per agent (slots ``_packed.IL_*``): [ω̂ (3), d̂' (3),
+# differentiator z (3 axes × 3), initialised].
+CTRL_DIM = P.CTRL_DIM
 # Batches at least this large use the multi-threaded build of the step kernel.
 PARALLEL_BATCH = 64
 # The kernel splits the blocks of a batch into at most this many runs of
@@ -235,9 +237,14 @@ def reset_rows(
 
 
 def limits_array(scenario: Scenario) -> FloatArray:
-    """[T_min, T_max, τ1max, τ2max, τ3max, enforce] for the kernel."""
+    """The actuator limits packed for the kernel (slots ``_packed.LIM_*``): T_min,
+    T_max, τ1..3max, enforce."""
     a = scenario.actuator
-    return np.array([a.thrust_min, scenario.thrust_max, *a.torque_max, 1.0 if a.enforce else 0.0])
+    out = np.empty(P.N_LIMITS)
+    out[P.LIM_T_MIN], out[P.LIM_T_MAX] = a.thrust_min, scenario.thrust_max
+    out[P.LIM_TAU : P.LIM_TAU + 3] = a.torque_max
+    out[P.LIM_ENFORCE] = 1.0 if a.enforce else 0.0
+    return out
 
 
 # The step kernel works on blocks of BLOCK agent rows (the rows of all envs laid
@@ -349,12 +356,13 @@ def _pack(
                 # A new inner loop (flag 0): its differentiators start at Φ_d and
                 # its observers at the measured rates. Here, not in the substep
                 # loop, where a per-row choice between two loads became a gather.
-                new = w[(_C + 15) * BLOCK + r] == 0.0
+                new = w[(_C + P.IL_READY) * BLOCK + r] == 0.0
                 for k in range(3):
-                    z, o = (_C + 6 + 3 * k) * BLOCK + r, (_C + k) * BLOCK + r
+                    z = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
+                    o = (_C + P.IL_RATE_HAT + k) * BLOCK + r
                     w[z] = ang[k] if new else w[z]
                     w[o] = w[(_X + 9 + k) * BLOCK + r] if new else w[o]
-                w[(_C + 15) * BLOCK + r] = 1.0
+                w[(_C + P.IL_READY) * BLOCK + r] = 1.0
         sat = 0.0
         if enforce and (thrust < t_min or thrust > t_max):
             thrust = min(t_max, max(t_min, thrust))
@@ -428,7 +436,7 @@ def _attitude_errors(BLOCK, w, deriv, lip, omega, h):
     advanced, and (32)'s two arguments of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``."""
     for r in range(BLOCK):
         for k in range(3):
-            zi = (_C + 6 + 3 * k) * BLOCK + r
+            zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
             ang_d = w[(_ANG + k) * BLOCK + r]
             z = laws.differentiate(
                 w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, deriv, lip, omega, h
@@ -477,12 +485,12 @@ def _advance_block(
         y = _row_state(BLOCK, w, r, mode)
         tau0, clip0, what0, dhat0 = _axis_torque(
             mode,
-            w[(_C + 8) * BLOCK + r],
+            w[(_C + P.IL_DIFF + 2) * BLOCK + r],  # z2: Φ̈_d
             w[(_SIG + 0) * BLOCK + r],
             w[(_SIG + 3) * BLOCK + r],
             y[9],
-            w[(_C + 0) * BLOCK + r],
-            w[(_C + 3) * BLOCK + r],
+            w[(_C + P.IL_RATE_HAT + 0) * BLOCK + r],
+            w[(_C + P.IL_DHAT + 0) * BLOCK + r],
             w[(_CMD_TAU + 0) * BLOCK + r],
             w[(_JL_NOM + 0) * BLOCK + r],
             w[(_LJ_NOM + 0) * BLOCK + r],
@@ -490,12 +498,12 @@ def _advance_block(
         )  # fmt: skip
         tau1, clip1, what1, dhat1 = _axis_torque(
             mode,
-            w[(_C + 11) * BLOCK + r],
+            w[(_C + P.IL_DIFF + 5) * BLOCK + r],  # z2: Φ̈_d
             w[(_SIG + 1) * BLOCK + r],
             w[(_SIG + 4) * BLOCK + r],
             y[10],
-            w[(_C + 1) * BLOCK + r],
-            w[(_C + 4) * BLOCK + r],
+            w[(_C + P.IL_RATE_HAT + 1) * BLOCK + r],
+            w[(_C + P.IL_DHAT + 1) * BLOCK + r],
             w[(_CMD_TAU + 1) * BLOCK + r],
             w[(_JL_NOM + 1) * BLOCK + r],
             w[(_LJ_NOM + 1) * BLOCK + r],
@@ -503,25 +511,25 @@ def _advance_block(
         )  # fmt: skip
         tau2, clip2, what2, dhat2 = _axis_torque(
             mode,
-            w[(_C + 14) * BLOCK + r],
+            w[(_C + P.IL_DIFF + 8) * BLOCK + r],  # z2: Φ̈_d
             w[(_SIG + 2) * BLOCK + r],
             w[(_SIG + 5) * BLOCK + r],
             y[11],
-            w[(_C + 2) * BLOCK + r],
-            w[(_C + 5) * BLOCK + r],
+            w[(_C + P.IL_RATE_HAT + 2) * BLOCK + r],
+            w[(_C + P.IL_DHAT + 2) * BLOCK + r],
             w[(_CMD_TAU + 2) * BLOCK + r],
             w[(_JL_NOM + 2) * BLOCK + r],
             w[(_LJ_NOM + 2) * BLOCK + r],
             h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[2],
         )  # fmt: skip
-        w[(_C + 0) * BLOCK + r] = what0
-        w[(_C + 3) * BLOCK + r] = dhat0
+        w[(_C + P.IL_RATE_HAT + 0) * BLOCK + r] = what0
+        w[(_C + P.IL_DHAT + 0) * BLOCK + r] = dhat0
         w[(_TAU + 0) * BLOCK + r] = tau0
-        w[(_C + 1) * BLOCK + r] = what1
-        w[(_C + 4) * BLOCK + r] = dhat1
+        w[(_C + P.IL_RATE_HAT + 1) * BLOCK + r] = what1
+        w[(_C + P.IL_DHAT + 1) * BLOCK + r] = dhat1
         w[(_TAU + 1) * BLOCK + r] = tau1
-        w[(_C + 2) * BLOCK + r] = what2
-        w[(_C + 5) * BLOCK + r] = dhat2
+        w[(_C + P.IL_RATE_HAT + 2) * BLOCK + r] = what2
+        w[(_C + P.IL_DHAT + 2) * BLOCK + r] = dhat2
         w[(_TAU + 2) * BLOCK + r] = tau2
         if clip0 or clip1 or clip2:
             w[_SAT * BLOCK + r] = 1.0
@@ -690,16 +698,20 @@ def _step_blocks(
     mode = _MODE
     na = x.shape[1]
     rows = x.shape[0] * na
-    a_p, a_d, beta1, beta2 = gains[0], gains[1], gains[2], gains[3]
-    rho1, rho2 = gains[4], gains[5]
+    a_p, a_d = gains[P.AG_A_P], gains[P.AG_A_D]
+    beta1, beta2 = gains[P.AG_BETA1], gains[P.AG_BETA2]
+    rho1, rho2 = gains[P.AG_RHO1], gains[P.AG_RHO2]
     if _LEVANT:
         deriv = laws.DERIV_LEVANT
     else:  # the linear differentiator has no power: both sides of the choice cost little
-        deriv = laws.DERIV_LINEAR if int(gains[6]) == laws.DERIV_LINEAR else laws.DERIV_NONE
-    lip, omega, psi_d, use_obs = gains[7], gains[8], gains[9], gains[10] > 0.5
-    head = laws.heading(psi_d, gains[11])  # gains[11]: the tilt limit
-    t_min, t_max, enforce = limits[0], limits[1], limits[5] > 0.5
-    tau_max = (limits[2], limits[3], limits[4])
+        linear = int(gains[P.AG_DERIVATIVE]) == laws.DERIV_LINEAR
+        deriv = laws.DERIV_LINEAR if linear else laws.DERIV_NONE
+    lip, omega = gains[P.AG_LIPSCHITZ], gains[P.AG_BANDWIDTH]
+    psi_d, use_obs = gains[P.AG_PSI_D], gains[P.AG_OBSERVER] > 0.5
+    head = laws.heading(psi_d, gains[P.AG_TILT], gains[P.AG_PITCH])
+    t_min, t_max = limits[P.LIM_T_MIN], limits[P.LIM_T_MAX]
+    enforce = limits[P.LIM_ENFORCE] > 0.5
+    tau_max = (limits[P.LIM_TAU], limits[P.LIM_TAU + 1], limits[P.LIM_TAU + 2])
     w = np.empty(_series_at(BLOCK, ps)[1] + 3 * series_size(as_) * BLOCK)
     ix = np.empty(2 * BLOCK, np.int64)  # each row's (env, agent): one division per row
     for blk in range(first, last):
@@ -793,10 +805,10 @@ def _variant(mode: str, gains: FloatArray) -> str:
     """The block code's copy for action mode ``mode`` and packed attitude gains."""
     if mode not in MODES:
         raise ValueError(f"mode={mode!r} is not one of {sorted(MODES)}")
-    code = float(gains[6])
+    code = float(gains[P.AG_DERIVATIVE])
     if code not in laws.DERIVATIVE_SOURCES.values():
         raise ValueError(
-            f"gains[6] (derivative source code) is {code!r}; expected one of "
+            f"gains[{P.AG_DERIVATIVE}] (derivative source code) is {code!r}; expected one of "
             f"{sorted(laws.DERIVATIVE_SOURCES.values())} ({laws.DERIVATIVE_SOURCES})"
         )
     if mode == "acceleration" and code == laws.DERIV_LEVANT:

@@ -27,14 +27,15 @@ from typing import Any
 import numpy as np
 
 from .. import _obs_layout as L
+from .. import _packed as P
 from .._compile import calls_helpers
 from .._types import Float32Array
 from . import laws
 from .gains import Gains
 
-# Per-row controller state: [v̂ (3), δ̂ (3), v_prev (3), ω̂ (3), d̂' (3), ω_prev (3),
-# z (9: differentiator), initialised (1)]
-EXPERT_STATE_DIM = 28
+# Per-row controller state (slots ``_packed.EX_*``): [v̂ (3), δ̂ (3), v_prev (3),
+# ω̂ (3), d̂' (3), ω_prev (3), z (9: differentiator), initialised (1)]
+EXPERT_STATE_DIM = P.EXPERT_STATE_DIM
 
 
 @calls_helpers
@@ -54,37 +55,42 @@ def _expert_kernel(
     out,
     clipped,
 ):
-    k_p, k_d, a1, a2 = pos_gains[0], pos_gains[1], pos_gains[2], pos_gains[3]
-    lam1, lam2, use_pobs = pos_gains[4], pos_gains[5], pos_gains[6] > 0.5
-    a_p, a_d, b1, b2 = att_gains[0], att_gains[1], att_gains[2], att_gains[3]
-    rho1, rho2, deriv = att_gains[4], att_gains[5], int(att_gains[6])
-    lip, omega, psi_d, use_aobs = att_gains[7], att_gains[8], att_gains[9], att_gains[10] > 0.5
-    head = laws.heading(psi_d, att_gains[11])  # att_gains[11]: the tilt limit
-    m_nom, g = nominal[0], nominal[1]
+    k_p, k_d = pos_gains[P.PG_K_P], pos_gains[P.PG_K_D]
+    a1, a2 = pos_gains[P.PG_ALPHA1], pos_gains[P.PG_ALPHA2]
+    lam1, lam2 = pos_gains[P.PG_LAMBDA1], pos_gains[P.PG_LAMBDA2]
+    use_pobs = pos_gains[P.PG_OBSERVER] > 0.5
+    a_p, a_d = att_gains[P.AG_A_P], att_gains[P.AG_A_D]
+    b1, b2 = att_gains[P.AG_BETA1], att_gains[P.AG_BETA2]
+    rho1, rho2 = att_gains[P.AG_RHO1], att_gains[P.AG_RHO2]
+    deriv = int(att_gains[P.AG_DERIVATIVE])
+    lip, omega = att_gains[P.AG_LIPSCHITZ], att_gains[P.AG_BANDWIDTH]
+    psi_d, use_aobs = att_gains[P.AG_PSI_D], att_gains[P.AG_OBSERVER] > 0.5
+    head = laws.heading(psi_d, att_gains[P.AG_TILT], att_gains[P.AG_PITCH])
+    m_nom, g = nominal[P.NOM_MASS], nominal[P.NOM_GRAVITY]
     u = np.zeros(3)
     ang_d = np.zeros(3)
     cmd = np.zeros(4)
     for r in range(obs.shape[0]):
         o = obs[r]
         st = state[r]
-        first = st[27] == 0.0
+        first = st[P.EX_READY] == 0.0
         # (20): advance the position observer over the last period.
         for k in range(3):
             v = np.float64(o[L.OWN_VELOCITY + k])
             if first:
-                st[k] = v
-                st[3 + k] = 0.0
+                st[P.EX_VEL_HAT + k] = v
+                st[P.EX_DELTA_HAT + k] = 0.0
             else:
-                st[k], st[3 + k] = laws.observer_step(
-                    st[k],
-                    st[3 + k],
-                    st[6 + k],
+                st[P.EX_VEL_HAT + k], st[P.EX_DELTA_HAT + k] = laws.observer_step(
+                    st[P.EX_VEL_HAT + k],
+                    st[P.EX_DELTA_HAT + k],
+                    st[P.EX_PREV_VEL + k],
                     np.float64(o[L.REALISED_CONTROL + k]),
                     lam1,
                     lam2,
                     tc,
                 )
-            st[6 + k] = v
+            st[P.EX_PREV_VEL + k] = v
         # (23): distributed finite-time formation law.
         bi = np.float64(o[L.LEADER_WEIGHT])
         for k in range(3):
@@ -103,7 +109,7 @@ def _expert_kernel(
                     + k_d * laws.sig(np.float64(o[L.LEADER_VELOCITY + k]), a2)
                 )
             if use_pobs:
-                acc -= st[3 + k]
+                acc -= st[P.EX_DELTA_HAT + k]
             u[k] = acc
         if not mode_tt:
             for k in range(3):
@@ -115,28 +121,29 @@ def _expert_kernel(
             for k in range(3):
                 ang = np.float64(o[L.OWN_ATTITUDE + k])
                 rate = np.float64(o[L.OWN_RATES + k])
-                arm = nominal[6] if k == 2 else nominal[5]
-                b_in = arm / nominal[2 + k]
+                arm = nominal[P.NOM_MOMENT] if k == 2 else nominal[P.NOM_ARM]
+                b_in = arm / nominal[P.NOM_J + k]
                 # (30): advance the attitude observer over the last period with the
                 # torque applied then (the previous action).
+                wi, di, zi = P.EX_RATE_HAT + k, P.EX_DHAT + k, P.EX_DIFF + 3 * k
                 if first:
-                    st[9 + k] = rate
-                    st[12 + k] = 0.0
-                    st[18 + 3 * k] = ang_d[k]
+                    st[wi] = rate
+                    st[di] = 0.0
+                    st[zi] = ang_d[k]
                 else:
                     tau_prev = offset[1 + k] + scale[1 + k] * np.float64(o[prev_at + 1 + k])
-                    st[9 + k], st[12 + k] = laws.observer_step(
-                        st[9 + k], st[12 + k], st[15 + k], b_in * tau_prev, rho1, rho2, tc
+                    st[wi], st[di] = laws.observer_step(
+                        st[wi], st[di], st[P.EX_PREV_RATE + k], b_in * tau_prev, rho1, rho2, tc
                     )
-                st[15 + k] = rate
+                st[P.EX_PREV_RATE + k] = rate
                 z0, z1, z2 = laws.differentiate(
-                    st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k], ang_d[k], deriv, lip, omega, tc
+                    st[zi], st[zi + 1], st[zi + 2], ang_d[k], deriv, lip, omega, tc
                 )
-                st[18 + 3 * k], st[19 + 3 * k], st[20 + 3 * k] = z0, z1, z2
-                dhat = st[12 + k] if use_aobs else 0.0
+                st[zi], st[zi + 1], st[zi + 2] = z0, z1, z2
+                dhat = st[di] if use_aobs else 0.0
                 alpha = laws.attitude_law(ang_d[k], z1, z2, ang, rate, dhat, a_p, a_d, b1, b2)
-                cmd[1 + k] = nominal[2 + k] / arm * alpha  # (32)
-        st[27] = 1.0
+                cmd[1 + k] = nominal[P.NOM_J + k] / arm * alpha  # (32)
+        st[P.EX_READY] = 1.0
         n_out = out.shape[1]
         clip = False
         for k in range(n_out):
@@ -164,7 +171,7 @@ class ExpertCore:
         *,
         mode: str,
         layout: object,
-        nominal: np.ndarray,  # [m°, g, J°1, J°2, J°3, l°, c°]
+        nominal: np.ndarray,  # nominal_parameters(): slots _packed.NOM_*
         control_period: float,
         offset: np.ndarray,
         scale: np.ndarray,
@@ -187,6 +194,17 @@ class ExpertCore:
             self._state = np.zeros((0, EXPERT_STATE_DIM))
         else:
             self._state[rows] = 0.0
+
+    @property
+    def delta_hat(self) -> np.ndarray:
+        """Observer (20)'s δ̂ per row, (rows, 3) m/s²: its estimate after the last call."""
+        return self._state[:, P.EX_DELTA_HAT : P.EX_DELTA_HAT + 3]
+
+    @property
+    def dprime_hat(self) -> np.ndarray:
+        """Observer (30)'s d̂' per row, (rows, 3) rad/s² (thrust_torque mode; zeros in
+        the acceleration modes, where the world's inner loop holds it)."""
+        return self._state[:, P.EX_DHAT : P.EX_DHAT + 3]
 
     def __call__(self, obs: Float32Array) -> Float32Array:
         """Actions (R, A) float32 for observations (R, size), float32 or float64 (kept
@@ -224,9 +242,14 @@ class ExpertCore:
 
 
 def nominal_parameters(scenario: Any) -> np.ndarray:
-    """The nominal parameters the expert knows, packed: m°, g, J°1..3, l°, c°."""
+    """The nominal parameters the expert knows, packed (slots ``_packed.NOM_*``): m°, g,
+    J°1..3, l°, c°."""
     v = scenario.vehicle
-    return np.array([v.mass, v.gravity, *v.inertia, v.arm_length, v.moment_factor])
+    out = np.empty(P.N_NOMINAL)
+    out[P.NOM_MASS], out[P.NOM_GRAVITY] = v.mass, v.gravity
+    out[P.NOM_J : P.NOM_J + 3] = v.inertia
+    out[P.NOM_ARM], out[P.NOM_MOMENT] = v.arm_length, v.moment_factor
+    return out
 
 
 def make_expert(core: Any, gains: Gains | None = None) -> ExpertCore:

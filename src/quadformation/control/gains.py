@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from .. import _packed as P
 from .. import _validate as V
-from .laws import DERIVATIVE_SOURCES
+from .laws import DERIVATIVE_SOURCES, PITCH_FORMULAS
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,9 @@ class Gains:
         psi_d: desired yaw ψ_d (rad), the free variable of (26).
         tilt_limit_deg: cone limit on the thrust vector of (26), degrees; 0 applies
             (26) as printed (see ``laws.thrust_and_attitude``).
+        pitch_formula: θ_d of (26): "atan2" (keeps the quadrant; the default) or
+            "arctan", the paper's printed arctan(·/(u_r + g)), which tilts the
+            thrust back upward when u_r + g < 0 (it matters only without a cone).
         position_observer, attitude_observer: switch the observers' compensation
             on or off (off gives the "no observer" ablation).
     """
@@ -65,6 +69,7 @@ class Gains:
     linear_bandwidth: float = 40.0
     psi_d: float = 0.0
     tilt_limit_deg: float = 0.0
+    pitch_formula: str = "atan2"
     position_observer: bool = True
     attitude_observer: bool = True
 
@@ -72,8 +77,9 @@ class Gains:
         for f in fields(self):
             v = getattr(self, f.name)
             where = f"gains.{f.name}"
-            if f.name == "derivative":
-                V.check_choice(v, where, sorted(DERIVATIVE_SOURCES))
+            if f.name in ("derivative", "pitch_formula"):
+                choices = DERIVATIVE_SOURCES if f.name == "derivative" else PITCH_FORMULAS
+                V.check_choice(v, where, sorted(choices))
                 continue
             if f.type in ("bool", bool):
                 v = V.check_bool(v, where)
@@ -112,37 +118,27 @@ class Gains:
         return asdict(self)
 
     def attitude_array(self) -> np.ndarray:
-        """Packed attitude-loop gains for the compiled inner loop (see ``world``)."""
-        return np.array(
-            [
-                self.a_p,
-                self.a_d,
-                self.beta1,
-                self.beta2,
-                self.rho1,
-                self.rho2,
-                DERIVATIVE_SOURCES[self.derivative],
-                self.levant_lipschitz,
-                self.linear_bandwidth,
-                self.psi_d,
-                1.0 if self.attitude_observer else 0.0,
-                np.deg2rad(self.tilt_limit_deg),
-            ]
-        )
+        """Packed attitude-loop gains for the compiled inner loop (slots ``_packed.AG_*``)."""
+        a = np.empty(P.N_ATT_GAINS)
+        a[P.AG_A_P], a[P.AG_A_D] = self.a_p, self.a_d
+        a[P.AG_BETA1], a[P.AG_BETA2] = self.beta1, self.beta2
+        a[P.AG_RHO1], a[P.AG_RHO2] = self.rho1, self.rho2
+        a[P.AG_DERIVATIVE] = DERIVATIVE_SOURCES[self.derivative]
+        a[P.AG_LIPSCHITZ], a[P.AG_BANDWIDTH] = self.levant_lipschitz, self.linear_bandwidth
+        a[P.AG_PSI_D] = self.psi_d
+        a[P.AG_OBSERVER] = 1.0 if self.attitude_observer else 0.0
+        a[P.AG_TILT] = np.deg2rad(self.tilt_limit_deg)
+        a[P.AG_PITCH] = PITCH_FORMULAS[self.pitch_formula]
+        return a
 
     def position_array(self) -> np.ndarray:
-        """Packed position-loop gains for the compiled expert (see ``control.expert``)."""
-        return np.array(
-            [
-                self.k_p,
-                self.k_d,
-                self.alpha1,
-                self.alpha2,
-                self.lambda1,
-                self.lambda2,
-                1.0 if self.position_observer else 0.0,
-            ]
-        )
+        """Packed position-loop gains for the compiled expert (slots ``_packed.PG_*``)."""
+        a = np.empty(P.N_POS_GAINS)
+        a[P.PG_K_P], a[P.PG_K_D] = self.k_p, self.k_d
+        a[P.PG_ALPHA1], a[P.PG_ALPHA2] = self.alpha1, self.alpha2
+        a[P.PG_LAMBDA1], a[P.PG_LAMBDA2] = self.lambda1, self.lambda2
+        a[P.PG_OBSERVER] = 1.0 if self.position_observer else 0.0
+        return a
 
 
 PAPER = Gains()

@@ -21,6 +21,12 @@ DERIV_LEVANT = 1
 DERIV_LINEAR = 2
 DERIVATIVE_SOURCES = {"none": DERIV_NONE, "levant": DERIV_LEVANT, "linear": DERIV_LINEAR}
 
+# The pitch formula of (26): the quadrant-keeping atan2 (the default), or the
+# paper's printed arctan(·/(u_r + g)) (see :func:`thrust_and_attitude`).
+PITCH_ATAN2 = 0
+PITCH_ARCTAN = 1
+PITCH_FORMULAS = {"atan2": PITCH_ATAN2, "arctan": PITCH_ARCTAN}
+
 
 @inlined
 def _with_sign_of(x: float, magnitude: float) -> float:
@@ -78,11 +84,14 @@ MIN_VERTICAL_FRACTION = 0.25
 
 
 @inlined
-def heading(psi_d: float, tilt_max: float) -> tuple[float, float, float]:
-    """``(sin ψ_d, cos ψ_d, tan(tilt_max))`` for :func:`thrust_and_attitude`, the tangent
-    0 when ``tilt_max <= 0`` (no cone). Constants of a control period: callers that
-    loop over agents compute them once, not per agent (three C library calls)."""
-    return math.sin(psi_d), math.cos(psi_d), math.tan(tilt_max) if tilt_max > 0.0 else 0.0
+def heading(psi_d: float, tilt_max: float, pitch: float) -> tuple[float, float, float, float]:
+    """``(sin ψ_d, cos ψ_d, tan(tilt_max), arctan)`` for :func:`thrust_and_attitude`: the
+    tangent 0 when ``tilt_max <= 0`` (no cone), ``arctan`` 1.0 when ``pitch`` is
+    ``PITCH_ARCTAN`` (the printed formula), else 0.0. Constants of a control period:
+    callers that loop over agents compute them once, not per agent (three C library
+    calls)."""
+    tan = math.tan(tilt_max) if tilt_max > 0.0 else 0.0
+    return math.sin(psi_d), math.cos(psi_d), tan, 1.0 if pitch == PITCH_ARCTAN else 0.0
 
 
 @inlined
@@ -92,7 +101,7 @@ def thrust_and_attitude(
     u_r: float,
     mass_nom: float,
     g: float,
-    head: tuple[float, float, float],
+    head: tuple[float, float, float, float],
 ) -> tuple[float, float, float]:
     """(26): thrust and desired roll/pitch that realise the virtual control ``u``.
 
@@ -101,7 +110,10 @@ def thrust_and_attitude(
     atan2 is the same wherever that is valid (u_r + g > 0). For u_r + g < 0 the
     arctan would tilt the thrust back upward, and at u_r + g = 0 it is undefined;
     atan2 keeps the quadrant, so ``T_d·n̂(φ_d, θ_d, ψ_d) = m°·(u_p, u_q, u_r + g)``
-    holds for every u. ``head`` is :func:`heading` of ψ_d and the tilt limit. Returns
+    holds for every u. ``head`` is :func:`heading` of ψ_d, the tilt limit and the
+    pitch formula: with ``PITCH_ARCTAN`` the printed ``θ_d = arctan((u_p cψ_d +
+    u_q sψ_d)/(u_r + g))`` is used instead, to show what it does (it equals atan2
+    wherever u_r + g > 0, so it differs only without a cone). Returns
     ``(T_d [N], φ_d [rad], θ_d [rad])``; a zero command gives zero thrust and level
     attitude.
 
@@ -115,7 +127,7 @@ def thrust_and_attitude(
     # loop, so with the zero command's early return the world kernel's loop over
     # (26) stayed scalar where vectors are 4 lanes wide (AVX2). Computing both
     # sides and selecting gives the same results bit for bit.
-    s, c, cone = head
+    s, c, cone, arctan = head
     w = u_r + g
     if cone > 0.0:
         w = max(w, MIN_VERTICAL_FRACTION * g)
@@ -129,7 +141,10 @@ def thrust_and_attitude(
     ratio = (u_p * s - u_q * c) / (1.0 if zero else norm)
     ratio = min(1.0, max(-1.0, ratio))  # rounding only: |ratio| <= 1 by construction
     phi = vm.asin(ratio)
-    theta = vm.atan2(u_p * c + u_q * s, w)
+    along = u_p * c + u_q * s
+    printed = arctan > 0.0
+    # arctan(y) = atan2(y, 1); y = ±inf at u_r + g = 0 gives ±π/2, 0/0 a NaN.
+    theta = vm.atan2(along / w if printed else along, 1.0 if printed else w)
     if zero:
         return 0.0, 0.0, 0.0
     return mass_nom * norm, phi, theta
