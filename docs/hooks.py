@@ -446,11 +446,11 @@ def _scenario_schema() -> str:
     out += ["Required: exactly one of `positions` and `region`.", ""]
     out += _dataclass_table(scn.Initial, "initial", {})
 
-    allowed = disturbances._ALLOWED
-    _check_documented(set(allowed), set(_DISTURBANCE_TYPES), "[disturbance] types")
+    types = disturbances.TYPES
+    _check_documented(set(types), set(_DISTURBANCE_TYPES), "[disturbance] types")
     for kind, (keys, _) in _DISTURBANCE_TYPES.items():
         named = {k.strip().rstrip("*") for k in keys.split(",") if k.strip()}
-        _check_documented(allowed[kind], named, f"disturbance type {kind!r}")
+        _check_documented(set(types[kind].keys), named, f"disturbance type {kind!r}")
     paper = (
         f"position amplitude {_toml(disturbances.PAPER_POSITION.amplitude)} m/s², "
         f"frequency {_toml(disturbances.PAPER_POSITION.frequency)} rad/s; attitude amplitude "

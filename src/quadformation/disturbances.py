@@ -20,7 +20,7 @@ section 7, runs the torque reading: both presets tumble.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,10 +52,18 @@ def _vec3(value: Any, where: str, key: str) -> tuple[float, float, float]:
     return V.check_vec3(value, f"{where}.{key}", low=low, high=high, unit=unit)
 
 
+# The four array forms the compiled physics evaluates (see the module docstring).
+# Each component class names the one it lowers to in ``FORM``; ``Channel.compile``
+# groups components by it. A new component lowers to one of these, or the kernel's
+# ``channel_value`` and ``series_*`` grow a term (and this tuple a form).
+FORMS = ("bias", "sinusoid", "step", "gust")
+
+
 @dataclass(frozen=True)
 class Constant:
     """Constant disturbance (e.g. steady wind as an acceleration, m/s²)."""
 
+    FORM = "bias"
     value: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
@@ -67,6 +75,7 @@ class Sinusoid:
     agent at reset, from the env's generator.
     """
 
+    FORM = "sinusoid"
     amplitude: tuple[float, float, float]
     frequency: tuple[float, float, float]
     phase: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -77,6 +86,7 @@ class Sinusoid:
 class Step:
     """A step of ``value`` switched on at ``time`` (s)."""
 
+    FORM = "step"
     time: float
     value: tuple[float, float, float]
 
@@ -86,9 +96,11 @@ class Gust:
     """Ornstein-Uhlenbeck gusts: stationary std ``sigma`` per axis, correlation time ``tau`` (s).
 
     Independent per env and agent; the initial value is drawn from the
-    stationary distribution at reset.
+    stationary distribution at reset. It lowers to the bias form: its current
+    value is added to the constant part once per control period.
     """
 
+    FORM = "gust"
     sigma: tuple[float, float, float]
     tau: float
 
@@ -104,68 +116,124 @@ PAPER_ATTITUDE = Sinusoid(
     amplitude=(0.8, 1.0, 0.5), frequency=(0.4, 0.3, 0.3), phase=(5.0, 3.0 + _HALF_PI, 2.0)
 )
 
-_ALLOWED = {
-    "paper": set(),
-    "none": set(),
-    "constant": {"value"},
-    "wind": {"value"},
-    "sinusoid": {"amplitude", "frequency", "phase", "random_phase"},
-    "step": {"time", "value"},
-    "gust": {"sigma", "tau"},
-}
-DISTURBANCE_TYPES = tuple(_ALLOWED)
+#: ``build(spec, channel, where)``: the components of one validated spec.
+Builder = Callable[[Mapping[str, Any], str, str], tuple[Component, ...]]
+
+
+@dataclass(frozen=True)
+class DisturbanceType:
+    """A ``type`` of the scenario files' disturbance tables: its keys and its builder.
+
+    ``required`` keys must be given, ``optional`` ones may be; ``build`` gets the
+    spec with only those keys (and ``"type"``) and returns its components.
+    """
+
+    required: frozenset[str]
+    optional: frozenset[str]
+    build: Builder
+
+    @property
+    def keys(self) -> frozenset[str]:
+        return self.required | self.optional
+
+
+#: The registry of disturbance types, in the order the docs list them.
+TYPES: dict[str, DisturbanceType] = {}
+
+
+def register(
+    name: str, required: Sequence[str] = (), optional: Sequence[str] = ()
+) -> Callable[[Builder], Builder]:
+    """Register a disturbance ``type``: ``@register("name", required=..., optional=...)``
+    over its builder. Its keys then need a row in ``docs/hooks.py``."""
+
+    def add(build: Builder) -> Builder:
+        if name in TYPES:
+            raise ValueError(f"disturbance type {name!r} is already registered")
+        TYPES[name] = DisturbanceType(frozenset(required), frozenset(optional), build)
+        return build
+
+    return add
+
+
+@register("paper")
+def _paper(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    """That channel's Table 1 entry."""
+    return (PAPER_POSITION if channel == "position" else PAPER_ATTITUDE,)
+
+
+@register("none")
+def _none(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    return ()
+
+
+@register("wind", required=("value",))  # (decorators apply bottom up: "constant" first)
+@register("constant", required=("value",))
+def _constant(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    return (Constant(_vec3(spec["value"], where, "value")),)
+
+
+@register("sinusoid", required=("amplitude", "frequency"), optional=("phase", "random_phase"))
+def _sinusoid(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    return (
+        Sinusoid(
+            _vec3(spec["amplitude"], where, "amplitude"),
+            _vec3(spec["frequency"], where, "frequency"),
+            _vec3(spec.get("phase", 0.0), where, "phase"),
+            V.check_bool(spec.get("random_phase", False), f"{where}.random_phase"),
+        ),
+    )
+
+
+@register("step", required=("time", "value"))
+def _step(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    t = V.check_real(spec["time"], f"{where}.time", low=0.0, high=V.MAX_DURATION, unit="s")
+    return (Step(t, _vec3(spec["value"], where, "value")),)
+
+
+@register("gust", required=("sigma", "tau"))
+def _gust(spec: Mapping[str, Any], channel: str, where: str) -> tuple[Component, ...]:
+    sigma = _vec3(spec["sigma"], where, "sigma")
+    tau = spec["tau"]
+    try:
+        tau = V.check_real(
+            tau, f"{where}.tau", low=0.0, low_open=True, high=V.MAX_DURATION, unit="s"
+        )
+    except V.ConfigTypeError:
+        raise
+    except ValueError:
+        raise ValueError(
+            f"{where}.tau={V.show(tau)}: a gust needs a finite tau > 0 s "
+            f"(at most {V.MAX_DURATION:g} s)"
+        ) from None
+    return (Gust(sigma, tau),)
+
+
+#: The shipped types' names (the registry itself is :data:`TYPES`).
+DISTURBANCE_TYPES = tuple(TYPES)
 
 
 def make_component(spec: Mapping[str, Any], *, channel: str, where: str) -> tuple[Component, ...]:
-    """Build components from a ``{"type": ..., **params}`` mapping.
+    """Build components from a ``{"type": ..., **params}`` mapping, through :data:`TYPES`.
 
     ``channel`` is ``"position"`` or ``"attitude"`` (``type = "paper"`` means that
     channel's Table 1 entry). ``where`` names the config location for errors.
     """
+    names = tuple(TYPES)  # at call time: types registered after import count too
     if not isinstance(spec, Mapping) or "type" not in spec:
-        raise ValueError(f"{where}: each disturbance needs a 'type' (one of {DISTURBANCE_TYPES})")
-    kind = V.check_choice(spec["type"], f"{where}.type", DISTURBANCE_TYPES)
-    extra = set(spec) - _ALLOWED[kind] - {"type"}
+        raise ValueError(f"{where}: each disturbance needs a 'type' (one of {names})")
+    kind = V.check_choice(spec["type"], f"{where}.type", names)
+    dtype = TYPES[kind]
+    extra = set(spec) - dtype.keys - {"type"}
     if extra:
         raise ValueError(
             f"{where}: unknown key(s) {sorted(extra, key=repr)} for type {kind!r}; "
-            f"allowed: {sorted(_ALLOWED[kind])}"
+            f"allowed: {sorted(dtype.keys)}"
         )
-    if kind == "none":
-        return ()
-    if kind == "paper":
-        return (PAPER_POSITION if channel == "position" else PAPER_ATTITUDE,)
-    try:
-        if kind in ("constant", "wind"):
-            return (Constant(_vec3(spec["value"], where, "value")),)
-        if kind == "sinusoid":
-            return (
-                Sinusoid(
-                    _vec3(spec["amplitude"], where, "amplitude"),
-                    _vec3(spec["frequency"], where, "frequency"),
-                    _vec3(spec.get("phase", 0.0), where, "phase"),
-                    V.check_bool(spec.get("random_phase", False), f"{where}.random_phase"),
-                ),
-            )
-        if kind == "step":
-            t = V.check_real(spec["time"], f"{where}.time", low=0.0, high=V.MAX_DURATION, unit="s")
-            return (Step(t, _vec3(spec["value"], where, "value")),)
-        sigma = _vec3(spec["sigma"], where, "sigma")
-        tau = spec["tau"]
-        try:
-            tau = V.check_real(
-                tau, f"{where}.tau", low=0.0, low_open=True, high=V.MAX_DURATION, unit="s"
-            )
-        except V.ConfigTypeError:
-            raise
-        except ValueError:
-            raise ValueError(
-                f"{where}.tau={V.show(tau)}: a gust needs a finite tau > 0 s "
-                f"(at most {V.MAX_DURATION:g} s)"
-            ) from None
-        return (Gust(sigma, tau),)
-    except KeyError as exc:
-        raise ValueError(f"{where}: type {kind!r} needs key {exc.args[0]!r}") from None
+    missing = sorted(dtype.required - set(spec))
+    if missing:
+        raise ValueError(f"{where}: type {kind!r} needs key {missing[0]!r}")
+    return dtype.build(spec, channel, where)
 
 
 @dataclass(frozen=True)
@@ -174,19 +242,21 @@ class Channel:
 
     components: tuple[Component, ...] = ()
 
+    def of_form(self, form: str) -> list[Any]:
+        """The components that lower to array form ``form`` (one of :data:`FORMS`), in order."""
+        return [c for c in self.components if c.FORM == form]
+
     @property
     def gusts(self) -> tuple[Gust, ...]:
-        return tuple(c for c in self.components if isinstance(c, Gust))
+        return tuple(self.of_form("gust"))
 
     def compile(self, n_agents: int, rngs: Sequence[np.random.Generator]) -> ChannelArrays:
         """Array form for ``len(rngs)`` envs; env b draws its randomness from ``rngs[b]``."""
         batch = len(rngs)
-        sins = [c for c in self.components if isinstance(c, Sinusoid)]
-        steps = [c for c in self.components if isinstance(c, Step)]
+        sins, steps = self.of_form("sinusoid"), self.of_form("step")
         const = np.zeros(3)
-        for c in self.components:
-            if isinstance(c, Constant):
-                const += c.value
+        for c in self.of_form("bias"):
+            const += c.value
         sin = np.zeros((batch, n_agents, len(sins), 3, 3))
         for k, s in enumerate(sins):
             sin[:, :, k, 0] = s.amplitude
