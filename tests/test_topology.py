@@ -205,3 +205,17 @@ def test_weights_are_bounded_and_arguments_typed() -> None:
     g = T.random_connected(np.int64(5), edge_probability=np.float32(0.5), seed=np.uint8(3))
     assert g.n_agents == 5
     assert T.ring(np.int32(4), directed=np.bool_(True), weight=np.float32(0.5)).directed is True
+
+
+def test_make_builds_every_kind_as_the_scenario_files_do() -> None:
+    from quadformation import load_scenario, topology
+
+    assert set(topology.KINDS) == {*topology.BUILDERS, "adjacency"}
+    direct = topology.make("ring", 6, leader=[0, 2])
+    via_file = load_scenario("hexagon_ring", topology={"kind": "ring", "leader": [0, 2]}).topology
+    np.testing.assert_array_equal(direct.adjacency(), via_file.adjacency())
+    np.testing.assert_array_equal(direct.leader, via_file.leader)
+    with pytest.raises(ValueError, match=r"topology\.kind.*'wheel'"):
+        topology.make("wheel", 4)
+    with pytest.raises(ValueError, match="kind 'star' has|n_agents = 4"):
+        topology.make("star", 4, hub=9)

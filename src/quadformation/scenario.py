@@ -387,39 +387,9 @@ TOPOLOGY_KEYS = frozenset(
 
 
 def _build_topology(d: Mapping[str, Any], n: int, where: str = "topology") -> topology.Topology:
-    _check_keys(
-        d,
-        set(TOPOLOGY_KEYS),
-        where,
-    )
-    kind = d.get("kind", "chain")
+    _check_keys(d, set(TOPOLOGY_KEYS), where)
     args = {k: v for k, v in d.items() if k != "kind"}
-    builders = {**topology.BUILDERS, "adjacency": None}
-    V.check_choice(kind, f"{where}.kind", sorted(builders))
-    try:
-        if kind == "paper":
-            if args:
-                raise ValueError(f"{where}: kind 'paper' takes no arguments, got {sorted(args)}")
-            topo = topology.paper()
-        elif kind == "adjacency":
-            _check_keys(args, {"adjacency", "leader_weights"}, where)
-            topo = topology.from_adjacency(
-                V.check_array(args["adjacency"], f"{where}.adjacency", (n, n), describe=_per(n)),
-                V.check_array(
-                    args["leader_weights"], f"{where}.leader_weights", (n,), describe=_per(n)
-                ),
-            )
-        elif kind == "edges":
-            topo = topology.from_edges(n, args.pop("edges"), **args)
-        else:
-            topo = builders[kind](n, **args)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{where} (kind {kind!r}, n_agents = {n}): {exc}") from None
-    except KeyError as exc:
-        raise ValueError(f"{where} (kind {kind!r}): missing key {exc.args[0]!r}") from None
-    if topo.n_agents != n:
-        raise ValueError(f"{where}: kind {kind!r} has {topo.n_agents} agents but n_agents = {n}")
-    return topo
+    return topology.make(d.get("kind", "chain"), n, where=where, **args)
 
 
 def _delay_range(v: Any, where: str, period: float) -> tuple[float, float]:

@@ -37,6 +37,7 @@ import numbers
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -45,11 +46,13 @@ from ._validate import MAX_WEIGHT
 
 __all__ = [
     "BUILDERS",
+    "KINDS",
     "Topology",
     "chain",
     "complete",
     "from_adjacency",
     "from_edges",
+    "make",
     "paper",
     "random_connected",
     "ring",
@@ -701,9 +704,10 @@ def from_adjacency(
     return _build(n, src, dst, a[dst, src], bb.astype(np.float64), directed=directed, name=name)
 
 
-# The builders of the scenario files' [topology] kinds, by kind; "adjacency" (an
-# explicit A and b) is the scenario's own, through from_adjacency. A new kind is a
-# builder above plus its line here.
+# The builders of the scenario files' [topology] kinds, by kind, each called as
+# ``builder(n, **arguments)`` (but "paper", which takes none); "adjacency" (an
+# explicit A and b) goes through from_adjacency. A new kind is a builder above
+# plus its line here; :func:`make` and the scenario files then know it.
 BUILDERS = {
     "paper": paper,
     "chain": chain,
@@ -713,3 +717,43 @@ BUILDERS = {
     "random": random_connected,
     "edges": from_edges,
 }
+
+
+#: Every ``[topology] kind`` of the scenario files.
+KINDS = (*BUILDERS, "adjacency")
+
+
+def make(kind: str, n: int, *, where: str = "topology", **arguments: Any) -> Topology:
+    """The graph of ``[topology] kind`` for ``n`` agents, from that kind's arguments.
+
+    ``kind`` is one of :data:`KINDS`: a :data:`BUILDERS` entry (called as
+    ``builder(n, **arguments)``; ``"paper"`` takes none) or ``"adjacency"``
+    (arguments ``adjacency``, n x n, and ``leader_weights``, n). ``where`` names
+    the config location in errors. ValueError when the graph has not ``n`` agents.
+    """
+    V.check_choice(kind, f"{where}.kind", sorted(KINDS))
+    per = f"one per agent, n_agents = {n}"
+    try:
+        if kind == "paper":
+            if arguments:
+                raise ValueError(f"kind 'paper' takes no arguments, got {sorted(arguments)}")
+            topo = paper()
+        elif kind == "adjacency":
+            V.check_table(arguments, where, {"adjacency", "leader_weights"})
+            topo = from_adjacency(
+                V.check_array(arguments["adjacency"], f"{where}.adjacency", (n, n), describe=per),
+                V.check_array(
+                    arguments["leader_weights"], f"{where}.leader_weights", (n,), describe=per
+                ),
+            )
+        elif kind == "edges":
+            topo = from_edges(n, arguments.pop("edges"), **arguments)
+        else:
+            topo = BUILDERS[kind](n, **arguments)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where} (kind {kind!r}, n_agents = {n}): {exc}") from None
+    except KeyError as exc:
+        raise ValueError(f"{where} (kind {kind!r}): missing key {exc.args[0]!r}") from None
+    if topo.n_agents != n:
+        raise ValueError(f"{where}: kind {kind!r} has {topo.n_agents} agents but n_agents = {n}")
+    return topo
