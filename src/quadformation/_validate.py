@@ -153,6 +153,23 @@ def check_int(
     return v
 
 
+def check_agent_count(n: Any, who: str, minimum: int = 1) -> int:
+    """A builder's number of agents ``n``: a whole number >= ``minimum``."""
+    return check_int(n, who, "n", low=minimum)
+
+
+def check_agent_index(value: Any, n: int, who: str, field: str) -> int:
+    """An agent index in 0..n-1 (a whole number, not a bool)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise ConfigTypeError(
+            f"{who}: {field} = {show(value)} is a {type(value).__name__}; "
+            f"expected an agent index 0..{n - 1}"
+        )
+    if not 0 <= value < n:
+        raise ValueError(f"{who}: {field} = {value}; allowed agent indices 0..{n - 1}")
+    return int(value)
+
+
 def _in_range(
     v: float,
     low: float | None,

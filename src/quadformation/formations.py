@@ -34,10 +34,6 @@ __all__ = [
 ]
 
 
-def _check_n(n: object, who: str, minimum: int = 1) -> int:
-    return V.check_int(n, who, "n", low=minimum)
-
-
 def _check_real(value: object, who: str, field: str, *, positive: bool = False) -> float:
     """A finite real; ``positive``: a length in (0, MAX_LENGTH] m."""
     if positive:
@@ -83,7 +79,7 @@ def from_array(offsets: np.ndarray | Sequence[Sequence[float]], n_agents: int) -
         offsets: ``(n_agents, 3)`` metres, finite.
         n_agents: expected number of agents (>= 1).
     """
-    n = _check_n(n_agents, "from_array")
+    n = V.check_agent_count(n_agents, "from_array")
     arr = np.asarray(offsets)
     if arr.dtype.kind not in "iuf":
         raise TypeError(f"from_array: offsets must hold real numbers, got dtype {arr.dtype}")
@@ -123,7 +119,7 @@ def polygon(n: int, *, radius: float = 1.0, phase_deg: float = 90.0) -> np.ndarr
     Returns:
         ``(n, 3)`` metres; centroid at the origin.
     """
-    n = _check_n(n, "polygon", minimum=2)
+    n = V.check_agent_count(n, "polygon", minimum=2)
     radius = _check_real(radius, "polygon", "radius", positive=True)
     phase = math.radians(_check_real(phase_deg, "polygon", "phase_deg"))
     theta = phase + 2.0 * np.pi * np.arange(n) / n
@@ -144,7 +140,7 @@ def line(
     Returns:
         ``(n, 3)`` metres; agent 0 at the ``-axis`` end.
     """
-    n = _check_n(n, "line")
+    n = V.check_agent_count(n, "line")
     spacing = _check_real(spacing, "line", "spacing", positive=True)
     a = np.array(V.check_vec3(axis, "line", "axis", scalar=False))
     if not a.any():
@@ -172,7 +168,7 @@ def grid(n: int, *, spacing: float = 1.0, columns: int | None = None) -> np.ndar
         ``(n, 3)`` metres; centroid at the origin (for a partial last row
         this differs from the bounding-box centre).
     """
-    n = _check_n(n, "grid")
+    n = V.check_agent_count(n, "grid")
     spacing = _check_real(spacing, "grid", "spacing", positive=True)
     if columns is None:
         cols = math.isqrt(n - 1) + 1  # ceil(sqrt(n)) without float rounding
@@ -197,7 +193,7 @@ def wedge(n: int, *, spacing: float = 1.0, angle_deg: float = 60.0) -> np.ndarra
     Returns:
         ``(n, 3)`` metres; centroid at the origin.
     """
-    n = _check_n(n, "wedge")
+    n = V.check_agent_count(n, "wedge")
     spacing = _check_real(spacing, "wedge", "spacing", positive=True)
     angle = _check_real(angle_deg, "wedge", "angle_deg")
     if not 0.0 < angle <= 180.0:
@@ -228,7 +224,7 @@ def tilted_circle(n: int, *, radius: float = 1.0, tilt_deg: float = 30.0) -> np.
         ``(n, 3)`` metres; centroid at the origin.
     """
     # Validate here so errors name this function rather than polygon().
-    n = _check_n(n, "tilted_circle", minimum=2)
+    n = V.check_agent_count(n, "tilted_circle", minimum=2)
     radius = _check_real(radius, "tilted_circle", "radius", positive=True)
     tilt = math.radians(_check_real(tilt_deg, "tilted_circle", "tilt_deg"))
     flat = polygon(n, radius=radius)

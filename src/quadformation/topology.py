@@ -336,23 +336,8 @@ def _bfs(adj: list[np.ndarray], starts: np.ndarray, label: np.ndarray, value: in
 
 
 # ---------------------------------------------------------------- arg checks
-def _check_n(n: object, who: str, minimum: int = 1) -> int:
-    return V.check_int(n, who, "n", low=minimum)
-
-
 def _check_weight(weight: object, who: str) -> float:
     return V.check_real(weight, who, "weight", low=0.0, low_open=True, high=MAX_WEIGHT)
-
-
-def _check_index(value: object, n: int, who: str, field: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise V.ConfigTypeError(
-            f"{who}: {field} = {V.show(value)} is a {type(value).__name__}; "
-            f"expected an agent index 0..{n - 1}"
-        )
-    if not 0 <= value < n:
-        raise ValueError(f"{who}: {field} = {value}; allowed agent indices 0..{n - 1}")
-    return int(value)
 
 
 def _as_array(value: object, who: str, field: str) -> np.ndarray:
@@ -382,10 +367,10 @@ def _leader_vector(leader: LeaderSpec, n: int, who: str) -> np.ndarray:
     if isinstance(leader, (numbers.Integral, np.integer)) and not isinstance(
         leader, (bool, np.bool_)
     ):
-        b[_check_index(leader, n, who, "leader")] = 1.0
+        b[V.check_agent_index(leader, n, who, "leader")] = 1.0
         return b
     if isinstance(leader, (Sequence, np.ndarray)) and not isinstance(leader, str):
-        idx = [_check_index(v, n, who, "leader index") for v in leader]
+        idx = [V.check_agent_index(v, n, who, "leader index") for v in leader]
         if not idx:
             raise ValueError(f"{who}: leader index list is empty; give at least one agent")
         if len(set(idx)) != len(idx):
@@ -444,7 +429,7 @@ def chain(
     n: int, *, directed: bool = False, leader: LeaderSpec = 0, weight: float = 1.0
 ) -> Topology:
     """Path graph 0 - 1 - ... - (n-1); directed means agent i receives from i - 1."""
-    n = _check_n(n, "chain")
+    n = V.check_agent_count(n, "chain")
     directed = V.check_bool(directed, "chain", "directed")
     weight = _check_weight(weight, "chain")
     b = _leader_vector(leader, n, "chain")
@@ -461,7 +446,7 @@ def ring(
 ) -> Topology:
     """Cycle graph on n >= 3 agents; directed means i receives from (i - 1) mod n."""
     # n <= 2 would make the closing edge duplicate the path edge; use chain() there.
-    n = _check_n(n, "ring", minimum=3)
+    n = V.check_agent_count(n, "ring", minimum=3)
     directed = V.check_bool(directed, "ring", "directed")
     weight = _check_weight(weight, "ring")
     b = _leader_vector(leader, n, "ring")
@@ -485,8 +470,8 @@ def star(
 
     ``leader=None`` links the leader to the hub.
     """
-    n = _check_n(n, "star")
-    hub = _check_index(hub, n, "star", "hub")
+    n = V.check_agent_count(n, "star")
+    hub = V.check_agent_index(hub, n, "star", "hub")
     directed = V.check_bool(directed, "star", "directed")
     weight = _check_weight(weight, "star")
     b = _leader_vector(hub if leader is None else leader, n, "star")
@@ -500,7 +485,7 @@ def star(
 
 def complete(n: int, *, leader: LeaderSpec = 0, weight: float = 1.0) -> Topology:
     """Undirected complete graph (K = n - 1, so O(n^2) storage by nature)."""
-    n = _check_n(n, "complete")
+    n = V.check_agent_count(n, "complete")
     weight = _check_weight(weight, "complete")
     b = _leader_vector(leader, n, "complete")
     dst, src = np.nonzero(~np.eye(n, dtype=bool))
@@ -533,7 +518,7 @@ def random_connected(
         seed: seed for ``numpy.random.default_rng``; same seed, same graph.
     """
     who = "random_connected"
-    n = _check_n(n, who)
+    n = V.check_agent_count(n, who)
     directed = V.check_bool(directed, who, "directed")
     weight = _check_weight(weight, who)
     edge_probability = V.check_real(edge_probability, who, "edge_probability", low=0.0, high=1.0)
@@ -621,7 +606,7 @@ def from_edges(
     is an error.
     """
     who = "from_edges"
-    n = _check_n(n, who)
+    n = V.check_agent_count(n, who)
     directed = V.check_bool(directed, who, "directed")
     e = _as_array(edges, who, "edges")
     if e.size == 0:
