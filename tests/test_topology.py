@@ -217,5 +217,5 @@ def test_make_builds_every_kind_as_the_scenario_files_do() -> None:
     np.testing.assert_array_equal(direct.leader, via_file.leader)
     with pytest.raises(ValueError, match=r"topology\.kind.*'wheel'"):
         topology.make("wheel", 4)
-    with pytest.raises(ValueError, match="kind 'star' has|n_agents = 4"):
+    with pytest.raises(ValueError, match=r"\(kind 'star', n_agents = 4\): star: hub = 9; allowed"):
         topology.make("star", 4, hub=9)

@@ -23,7 +23,7 @@ except _metadata.PackageNotFoundError:  # pragma: no cover - source tree without
 
 
 def make_vec_core(scenario: Any = "paper", num_envs: int = 1, **env_kwargs: Any) -> Any:
-    """The batched array core (``envs.core.FormationCore``) with the env's arguments."""
+    """The batched array core (``task.core.FormationCore``) with the env's arguments."""
     from .envs.core import build_core
 
     return build_core(scenario, num_envs, **env_kwargs)

@@ -2,7 +2,7 @@
 
 ``run_benchmark(["expert", "hover"], "stress", episodes=8, seed=0, out="bench")``
 runs every (scenario, policy) pair for ``episodes`` episodes *batched* on one
-:class:`~quadformation.envs.core.FormationCore` (``num_envs = episodes``; env k
+:class:`~quadformation.task.core.FormationCore` (``num_envs = episodes``; env k
 is reset with seed ``seed + k``, so every policy meets the same initial
 conditions, parameters and disturbances) and aggregates per-episode metrics
 into a mean and a 95 % confidence interval over the episodes.
@@ -111,7 +111,6 @@ import numpy as np
 from . import backends, metrics, world
 from . import progress as progress_bars
 from .codes import CRASH_REASONS
-from .envs.core import FormationCore
 from .envs.core import build_core as make_core
 from .policies.base import BatchPolicy, CallablePolicy  # noqa: F401  (re-exported)
 from .policies.registry import _check_policy_spec, _policy_label, resolve_policy
@@ -125,6 +124,7 @@ from .policies.sb3 import (  # noqa: F401  (re-exported: the benchmark's names b
     weights_path,
 )
 from .scenario import Scenario, list_scenarios, load_scenario
+from .task.core import FormationCore
 
 log = logging.getLogger(__name__)
 

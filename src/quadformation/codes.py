@@ -9,7 +9,7 @@ numeric keys throughout an episode. The name of a code::
     ('out_of_bounds', 'out_of_bounds')
 
 Codes 1 to 4 are set by the compiled crash check of ``world.assess``, code 5 by
-the collision check of ``envs.core.FormationCore``; a code is never reused for
+the collision check of ``task.termination``; a code is never reused for
 another meaning.
 """
 

@@ -17,8 +17,8 @@ from .actions import DEFAULT_ACCELERATION_SCALE
 from .codes import CRASH_REASONS
 from .control.expert import make_expert
 from .control.gains import Gains, get_gains
-from .envs.core import FormationCore
 from .scenario import Scenario, load_scenario
+from .task.core import FormationCore
 from .world import team_errors
 
 PLANTS = {"coupled": "finite_time", "ideal": "ideal"}

@@ -17,7 +17,7 @@ Adding a mode touches every place that branches on it: ``MODES`` and
 ``COMMAND_DIM`` here; ``_pack`` (command → thrust and Φ_d), ``_advance_block``,
 ``_row_state``, ``_plant_rows`` and ``_unpack`` (each compiled per mode through
 ``_variant`` / ``step_kernel``); ``hover_command``; ``actions.ActionScale``
-(the action box); ``envs.core.world_mode`` (the env's action_mode and
+(the action box); ``task.core.world_mode`` (the env's action_mode and
 inner_loop); the expert's output (``control.expert.ExpertCore``); ``rollout``'s
 logs of the estimates; ``warmup`` (the kernels it compiles). ``docs/env.md``
 documents each mode's action.

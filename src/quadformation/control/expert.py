@@ -255,7 +255,7 @@ def nominal_parameters(scenario: Any) -> np.ndarray:
 def make_expert(core: Any, gains: Gains | None = None) -> ExpertCore:
     """The expert for a core's scenario, action mode, layout and action scaling.
 
-    ``core`` is an ``envs.core.FormationCore`` (read for its ``scenario``, ``mode``,
+    ``core`` is a ``task.core.FormationCore`` (read for its ``scenario``, ``mode``,
     ``layout`` and ``actions``; control does not import the env layer)."""
     g = gains or core.scenario.gains
     return ExpertCore(

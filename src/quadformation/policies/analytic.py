@@ -26,7 +26,7 @@ POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
 
 def _core(env: Any) -> Any:
     """The batched core behind an env, a vector env, or a core itself."""
-    from ..envs.core import FormationCore
+    from ..task.core import FormationCore
 
     if isinstance(env, FormationCore):
         return env

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..envs.core import FormationCore
+from ..task.core import FormationCore
 from .analytic import POLICIES, make_analytic
 from .base import BatchPolicy, CallablePolicy
 from .sb3 import LEARNED_POLICIES, load_sb3, weights_path

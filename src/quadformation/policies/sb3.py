@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..envs.core import FormationCore
+from ..task.core import FormationCore
 from .analytic import ExpertPolicy, combine_residual
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
