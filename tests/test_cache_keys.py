@@ -53,5 +53,5 @@ def test_the_hash_covers_every_module_with_compiled_code() -> None:
     names = {p.name for p in _compile.compiled_sources()}
     assert {"_vmath.py", "dynamics.py", "laws.py", "disturbances.py", "world.py"} <= names
     # No compiled code, but their constants are frozen into the kernels.
-    assert {"_types.py", "_obs_layout.py", "_packed.py"} <= names
+    assert {"_types.py", "_obs_layout.py", "_packed.py", "_modes.py"} <= names
     assert "cli.py" not in names  # no compiled code there: its edits recompile nothing

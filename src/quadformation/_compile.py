@@ -66,7 +66,7 @@ _PACKAGE = Path(__file__).resolve().parent
 _COMPILED_MARKERS = ("njit", "inlined", "calls_helpers", "serial_and_threaded", "intrinsic")
 #: Modules with no compiled code whose constants numba freezes into the kernels
 #: (state columns, observation offsets): their edits must recompile too.
-FROZEN_CONSTANTS = ("_types.py", "_obs_layout.py", "_packed.py")
+FROZEN_CONSTANTS = ("_types.py", "_obs_layout.py", "_packed.py", "_modes.py")
 
 
 def compiled_sources() -> list[Path]:
@@ -142,6 +142,10 @@ if _PackageSourcesLocator not in numba_caching.CacheImpl._locator_classes:
 # Python's zero-division checks. When the expert (then "python") compiled the
 # helpers first, the step kernel inlined those branches and its row loop stayed
 # scalar: 29-40 ms against 7.6-8.8 ms for the threaded copy at B = 4096 x 3.
+# Batches of at least this many envs use the multi-threaded builds of the kernels
+# (the step, the observation writer, the error pass).
+PARALLEL_BATCH = 64
+
 inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model="numpy")
 # The decorator of a plain compiled function that calls the helpers (the block
 # code's copies add their own options to the same error model).

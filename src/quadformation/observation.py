@@ -39,11 +39,10 @@ import numpy as np
 from numba import prange
 
 from . import _obs_layout as L
-from ._compile import serial_and_threaded
+from ._compile import PARALLEL_BATCH, serial_and_threaded
 from ._types import Float32Array, FloatArray
 from .comms import CommsModel, Received
 from .scenario import Scenario
-from .world import PARALLEL_BATCH
 
 _PARTS_FIXED = L.FIXED
 SLOT = L.SLOT

@@ -13,9 +13,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from ._compile import PARALLEL_BATCH
 from .control.laws import DERIVATIVE_SOURCES
 from .envs.core import ACTION_MODES, INNER_LOOPS, build_core
-from .world import PARALLEL_BATCH
 
 
 def workloads() -> list[tuple[str, dict[str, Any]]]:

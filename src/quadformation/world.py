@@ -13,8 +13,8 @@ at the physics step. Three ways of applying a command (``MODES``):
   (attitude set to Φ_d, the setting of Theorem 11's proof).
 * ``"thrust_torque"``: the command is ``(T, τ1, τ2, τ3)`` applied directly.
 
-Adding a mode touches every place that branches on it: ``MODES`` and
-``COMMAND_DIM`` here; ``_pack`` (command → thrust and Φ_d), ``_advance_block``,
+Adding a mode touches every place that branches on it: ``_modes.Mode`` (with
+``MODES`` and ``COMMAND_DIM``); ``_pack`` (command → thrust and Φ_d), ``_advance_block``,
 ``_row_state``, ``_plant_rows`` and ``_unpack`` (each compiled per mode through
 ``_variant`` / ``step_kernel``); ``hover_command``; ``actions.ActionScale``
 (the action box); ``task.core.world_mode`` (the env's action_mode and
@@ -45,7 +45,11 @@ from numba import njit, prange
 from . import _packed as P
 from . import _vmath as vm
 from . import dynamics, metrics
+from ._compile import PARALLEL_BATCH as PARALLEL_BATCH  # re-exported
 from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
+from ._modes import COMMAND_DIM as COMMAND_DIM  # re-exported
+from ._modes import MODE_ACCEL, MODE_ACCEL_IDEAL, MODE_THRUST_TORQUE
+from ._modes import MODES as MODES  # re-exported
 from ._types import (
     N_PARAMS,
     P_ARM,
@@ -64,21 +68,9 @@ from .control import laws
 from .disturbances import ChannelArrays, series_points, series_size, series_start
 from .scenario import Scenario
 
-MODE_ACCEL = 0
-MODE_ACCEL_IDEAL = 1
-MODE_THRUST_TORQUE = 2
-MODES = {
-    "acceleration": MODE_ACCEL,
-    "acceleration_ideal": MODE_ACCEL_IDEAL,
-    "thrust_torque": MODE_THRUST_TORQUE,
-}
-COMMAND_DIM = {MODE_ACCEL: 3, MODE_ACCEL_IDEAL: 3, MODE_THRUST_TORQUE: 4}
-
 # Inner-loop state per agent (slots ``_packed.IL_*``): [ω̂ (3), d̂' (3),
 # differentiator z (3 axes × 3), initialised].
 CTRL_DIM = P.CTRL_DIM
-# Batches at least this large use the multi-threaded build of the step kernel.
-PARALLEL_BATCH = 64
 # The kernel splits the blocks of a batch into at most this many runs of
 # consecutive blocks, the threaded build's unit of work (many runs per thread,
 # for balance; one allocation and one call per run).
