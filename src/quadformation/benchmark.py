@@ -78,13 +78,13 @@ Errors are RMS over the finite samples (a ``non_finite`` crash's last sample
 is left out; ``crashed`` records it). Episodes are not auto-reset: an env that
 ends is reset in place and ignored for the rest of the batch.
 
-Aggregation: per metric, over the episodes with a value, ``mean`` and
-``ci95 = mean ± t(0.975, m−1)·s/√m`` (Student t; scipy's quantile if installed,
-else a table for df 1…30 and 1.96 beyond). With one value the interval is
-``[mean, mean]``; with none, mean and interval are None.
+Aggregation (:mod:`quadformation.benchstats`): per metric, over the episodes
+with a value, ``mean`` and ``ci95 = mean ± t(0.975, m−1)·s/√m`` (Student t;
+scipy's quantile if installed, else a table for df 1…30 and 1.96 beyond). With
+one value the interval is ``[mean, mean]``; with none, mean and interval are None.
 
-Outputs (``out`` directory)
----------------------------
+Outputs (``out`` directory, :mod:`quadformation.benchmark_report`)
+-------------------------------------------------------------------
 ``results.json`` (list of rows), ``results.csv``, ``results.md`` (headline
 table), ``plots/final_formation_error.png``, ``plots/return.png`` (bars per
 scenario with intervals) and ``plots/errors_<scenario>.png`` (E_f and E_c
@@ -95,13 +95,12 @@ tqdm, scipy, stable-baselines3 and torch are optional and imported lazily.
 
 from __future__ import annotations
 
-import csv
 import functools
 import hashlib
 import json
 import logging
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -110,6 +109,13 @@ import numpy as np
 
 from . import backends, metrics, world
 from . import progress as progress_bars
+from .benchmark_report import (  # noqa: F401  (re-exported)
+    HEADLINE,
+    markdown_table,
+    write_plots,
+    write_results,
+)
+from .benchstats import METRICS, curve_mean, summarize, t_quantile_975  # noqa: F401  (re-exported)
 from .codes import CRASH_REASONS
 from .envs.core import build_core as make_core
 from .policies.base import BatchPolicy, CallablePolicy  # noqa: F401  (re-exported)
@@ -160,39 +166,6 @@ SUITES: dict[str, list[str]] = {
     "validation": ["validation_ring4_wind", "validation_paper_far"],
     "all": list_scenarios(),
 }
-
-METRICS = (
-    "return",
-    "convergence_time",
-    "converged_fraction",
-    "formation_error_rms",
-    "centroid_error_rms",
-    "formation_error_rms_final",
-    "centroid_error_rms_final",
-    "control_effort",
-    "peak_thrust",
-    "min_separation",
-    "crashed",
-    "diverged",
-)
-
-# Headline columns of results.md: (metric, column title).
-HEADLINE = (
-    ("formation_error_rms", "RMS E_f (m)"),
-    ("centroid_error_rms", "RMS E_c (m)"),
-    ("formation_error_rms_final", "final-10s RMS E_f (m)"),
-    ("convergence_time", "T* (s) [converged]"),
-    ("return", "return"),
-    ("diverged", "crash/diverged"),
-)
-
-# Two-sided 95 % Student t quantiles t(0.975, df), df = 1..30.
-_T975 = (
-    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004,
-    2.262157, 2.228139, 2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905,
-    2.109816, 2.100922, 2.093024, 2.085963, 2.079614, 2.073873, 2.068658, 2.063899,
-    2.059539, 2.055529, 2.051831, 2.048407, 2.045230, 2.042272,
-)  # fmt: skip
 
 
 # -- scenarios -------------------------------------------------------------------------------
@@ -255,30 +228,6 @@ def _scenario_label(sc: str | Scenario) -> str:
     if isinstance(sc, Scenario):
         return sc.name
     return Path(sc).stem if sc.endswith(".toml") else sc
-
-
-# -- statistics ------------------------------------------------------------------------------
-def t_quantile_975(df: int) -> float:
-    """t(0.975, df): scipy if installed, else the table (df ≤ 30) or 1.96."""
-    if df < 1:
-        raise ValueError(f"df={df!r}: expected a whole number >= 1")
-    try:
-        from scipy import stats
-    except ImportError:
-        return _T975[df - 1] if df <= len(_T975) else 1.96
-    return float(stats.t.ppf(0.975, df))
-
-
-def summarize(values: Iterable[float | None]) -> dict[str, Any]:
-    """``{"mean", "ci95": [lo, hi]}`` over the values that are not None (see module doc)."""
-    v = np.array([x for x in values if x is not None], dtype=np.float64)
-    if v.size == 0:
-        return {"mean": None, "ci95": [None, None]}
-    mean = float(v.mean())
-    if v.size == 1:
-        return {"mean": mean, "ci95": [mean, mean]}
-    half = t_quantile_975(v.size - 1) * float(v.std(ddof=1)) / math.sqrt(v.size)
-    return {"mean": mean, "ci95": [mean - half, mean + half]}
 
 
 # -- episodes --------------------------------------------------------------------------------
@@ -425,14 +374,6 @@ def _progress(total: int, enabled: bool) -> Any:
     return progress_bars.bar(total, "benchmark", "pair", enabled)
 
 
-def _curve_mean(x: np.ndarray) -> np.ndarray:
-    """Mean over episodes (axis 1) of the finite entries; NaN where there are none."""
-    ok = np.isfinite(x)
-    total = np.where(ok, x, 0.0).sum(axis=1)
-    count = ok.sum(axis=1)
-    return np.divide(total, count, out=np.full(total.shape, np.nan), where=count > 0)
-
-
 @dataclass(frozen=True)
 class PairJob:
     """One (scenario, policy) pair of a benchmark: what a backend runs."""
@@ -469,7 +410,7 @@ def run_pair(job: PairJob, cache: dict[Path, Any] | None = None) -> tuple[dict[s
     for key in METRICS:
         row[key] = summarize(ep[key] for ep in batch.episodes)
     row["per_episode"] = batch.episodes
-    curves = (batch.t, _curve_mean(batch.formation_error), _curve_mean(batch.centroid_error))
+    curves = (batch.t, curve_mean(batch.formation_error), curve_mean(batch.centroid_error))
     return row, curves
 
 
@@ -567,137 +508,3 @@ def run_benchmark(
         if plots:
             write_plots(rows, curves, Path(out) / "plots")
     return rows
-
-
-# -- outputs ---------------------------------------------------------------------------------
-def write_results(rows: Sequence[Mapping[str, Any]], out: str | Path) -> None:
-    """results.json, results.csv and results.md in ``out`` (created if needed)."""
-    d = Path(out)
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "results.json").write_text(json.dumps(list(rows), indent=2, allow_nan=False) + "\n")
-    with (d / "results.csv").open("w", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        head = ["policy", "scenario", "episodes", "seed"]
-        for key in METRICS:
-            head += [f"{key}_mean", f"{key}_ci95_lo", f"{key}_ci95_hi"]
-        w.writerow(head)
-        for r in rows:
-            line = [r["policy"], r["scenario"], r["episodes"], r["seed"]]
-            for key in METRICS:
-                lo, hi = r[key]["ci95"]
-                line += ["" if v is None else repr(v) for v in (r[key]["mean"], lo, hi)]
-            w.writerow(line)
-    (d / "results.md").write_text(markdown_table(rows))
-
-
-def _pm(stat: Mapping[str, Any]) -> str:
-    mean, (lo, hi) = stat["mean"], stat["ci95"]
-    if mean is None:
-        return "—"
-    half = (hi - lo) / 2
-    # identical episodes (a scenario without randomisation) leave round-off only
-    half = 0.0 if half <= 1e-12 * max(1.0, abs(mean)) else half
-    return f"{mean:.3g} ± {half:.2g}"
-
-
-def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
-    """The headline table: mean ± 95 % half-width per (scenario, policy)."""
-    titles = ["scenario", "policy", *(title for _, title in HEADLINE)]
-    lines = ["| " + " | ".join(titles) + " |", "|" + "---|" * len(titles)]
-    for r in rows:
-        cells = [r["scenario"], r["policy"]]
-        for key, _ in HEADLINE:
-            if key == "convergence_time":
-                k = round(r["converged_fraction"]["mean"] * r["episodes"])
-                cells.append(f"{_pm(r[key])} [{k}/{r['episodes']}]")
-            elif key == "diverged":
-                k = round(r[key]["mean"] * r["episodes"])
-                cells.append(f"{k}/{r['episodes']}")
-            else:
-                cells.append(_pm(r[key]))
-        lines.append("| " + " | ".join(cells) + " |")
-    note = (
-        f"\nmean ± half-width of the 95 % t-interval over episodes (seeds "
-        f"{rows[0]['seed']}…{rows[0]['seed'] + rows[0]['episodes'] - 1}); T* over converged "
-        "episodes [converged/episodes]; crash/diverged: episodes that crashed or whose "
-        f"final-10s RMS max(E_f, E_c) ≥ {metrics.DIVERGENCE_ERROR} m.\n"
-        if rows
-        else ""
-    )
-    return "\n".join(lines) + "\n" + note
-
-
-def write_plots(
-    rows: Sequence[Mapping[str, Any]],
-    curves: Mapping[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]],
-    directory: str | Path,
-    dpi: int = 110,
-) -> list[Path]:
-    """Bar charts with intervals and error-vs-time curves, as PNGs in ``directory``."""
-    from matplotlib.figure import Figure
-
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    scen = list(dict.fromkeys(r["scenario"] for r in rows))
-    pols = list(dict.fromkeys(r["policy"] for r in rows))
-    by = {(r["scenario"], r["policy"]): r for r in rows}
-    written = []
-    for key, ylabel, fname in (
-        ("formation_error_rms_final", "final-10s RMS formation error (m)", "final_formation_error"),
-        ("return", "return", "return"),
-    ):
-        fig = Figure(figsize=(max(5.0, 2.0 + 1.1 * len(scen)), 3.6))
-        ax = fig.add_subplot()
-        width = 0.8 / len(pols)
-        for j, pol in enumerate(pols):
-            x, y, lo, hi = [], [], [], []
-            for i, s in enumerate(scen):
-                r = by.get((s, pol))
-                if r is None or r[key]["mean"] is None:
-                    continue
-                m, (a, b) = r[key]["mean"], r[key]["ci95"]
-                x.append(i - 0.4 + (j + 0.5) * width)
-                y.append(m)
-                lo.append(m - a)
-                hi.append(b - m)
-            if x:
-                ax.bar(x, y, width, yerr=[lo, hi], capsize=3, label=pol)
-        ax.set_xticks(range(len(scen)), scen, rotation=20, ha="right")
-        ax.set_ylabel(ylabel)
-        # policies differ by orders of magnitude (hover vs the expert): log axes
-        heights = np.abs([b.get_height() for b in ax.patches])
-        if heights.size and heights.min() > 0 and heights.max() > 100 * heights.min():
-            ax.set_yscale("log" if key != "return" else "symlog")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small")
-        fig.tight_layout()
-        p = d / f"{fname}.png"
-        fig.savefig(p, dpi=dpi)
-        written.append(p)
-    for s in scen:
-        fig = Figure(figsize=(8.0, 3.4))
-        axes = fig.subplots(1, 2, sharex=True)
-        for pol in pols:
-            if (s, pol) not in curves:
-                continue
-            t, e_f, e_c = curves[(s, pol)]
-            for ax, e in zip(axes, (e_f, e_c), strict=True):
-                ax.plot(t, e, label=pol, linewidth=1.0)
-        for ax, title in zip(
-            axes, ("formation error E_f (m)", "centroid error E_c (m)"), strict=True
-        ):
-            lines = [ln.get_ydata() for ln in ax.get_lines()]
-            data = np.concatenate(lines) if lines else np.zeros(0)
-            if data.size and np.all(data[np.isfinite(data)] > 0):
-                ax.set_yscale("log")
-            ax.axhline(CONVERGENCE_THRESHOLD, color="0.5", linestyle=":", linewidth=0.8)
-            ax.set_title(title, fontsize="medium")
-            ax.set_xlabel("t (s)")
-        if axes[0].get_legend_handles_labels()[0]:
-            axes[0].legend(fontsize="small")
-        fig.suptitle(f"{s}: mean over episodes", fontsize="medium")
-        fig.tight_layout()
-        p = d / f"errors_{s}.png"
-        fig.savefig(p, dpi=dpi)
-        written.append(p)
-    return written
