@@ -10,7 +10,7 @@ agents as rows). From scratch (``--scratch``): action = π(o), every period.
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo
 
 The defaults are the shipped residual's: the 'error' actor of
-``quadformation.learn`` (zero at the formation), each residual held for 10
+``quadformation.policies.learn`` (zero at the formation), each residual held for 10
 control periods, scale 1.0 of the action box. docs/benchmark.md tells why.
 
 Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
@@ -33,9 +33,9 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
-from quadformation.benchmark import suite_hash
 from quadformation.envs.residual import ResidualVecEnv
-from quadformation.learn import ErrorResidualPolicy, policy_kwargs_for
+from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
+from quadformation.studies.benchmark import suite_hash
 
 HERE = Path(__file__).resolve().parent
 
@@ -80,7 +80,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "--policy",
         default=None,
         choices=["error", "mlp"],
-        help="network: 'error' (quadformation.learn.ErrorResidualPolicy, zero at the\n"
+        help="network: 'error' (quadformation.policies.learn.ErrorResidualPolicy, zero at the\n"
         "formation) or 'mlp' (SB3's MlpPolicy on the whole observation); default:\n"
         "'error' for the residual, 'mlp' with --scratch",
     )

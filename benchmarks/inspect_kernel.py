@@ -32,7 +32,7 @@ except ImportError:  # a source checkout without `pip install -e .`
     sys.path.insert(0, str(ROOT / "src"))
     import quadformation as qf
 
-from quadformation import world  # noqa: E402
+from quadformation.sim import world  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -68,8 +68,9 @@ except ImportError:  # a source checkout without `pip install -e .`
 
 from numba import njit, prange  # noqa: E402
 
-from quadformation import formation_v0, world  # noqa: E402
+from quadformation import formation_v0  # noqa: E402
 from quadformation._compile import prefer_wide_vectors  # noqa: E402
+from quadformation.sim import world  # noqa: E402
 
 
 # --------------------------------------------------------------------------- timing

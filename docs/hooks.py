@@ -371,11 +371,12 @@ def _fields_arguments(cls: type) -> str:
 
 
 def _scenario_schema() -> str:
-    from quadformation import disturbances, formations, references, topology
     from quadformation import scenario as scn
     from quadformation.control import gains as gmod
     from quadformation.control.laws import DERIVATIVE_SOURCES
-    from quadformation.dynamics import INTEGRATORS
+    from quadformation.scenario import formations, references, topology
+    from quadformation.sim import disturbances
+    from quadformation.sim.dynamics import INTEGRATORS
 
     out: list[str] = []
 

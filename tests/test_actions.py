@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadformation import load_scenario
-from quadformation.actions import ActionScale
+from quadformation.task.actions import ActionScale
 
 
 @pytest.mark.parametrize("mode", ["acceleration", "thrust_torque"])

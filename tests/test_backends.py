@@ -11,8 +11,8 @@ import json
 
 import pytest
 
-from quadformation import backends
-from quadformation.benchmark import run_benchmark
+from quadformation.studies import backends
+from quadformation.studies.benchmark import run_benchmark
 
 HAS_RAY = importlib.util.find_spec("ray") is not None
 SHORT = {"time": {"duration": 2.0}}

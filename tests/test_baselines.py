@@ -12,8 +12,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
 import quadformation as qf
-from quadformation.benchmark import run_benchmark, weights_path
 from quadformation.envs.residual import ResidualVecEnv
+from quadformation.studies.benchmark import run_benchmark, weights_path
 
 
 @pytest.fixture(autouse=True)
@@ -95,7 +95,7 @@ def test_residual_rejects_bad_scale_and_nan() -> None:
 
 
 def test_error_policy_is_zero_and_odd_in_the_errors(tmp_path: Path) -> None:
-    from quadformation.learn import ErrorResidualPolicy, error_indices, policy_kwargs_for
+    from quadformation.policies.learn import ErrorResidualPolicy, error_indices, policy_kwargs_for
 
     venv = qf.make_sb3_vec_env("hexagon_ring", num_envs=2)
     layout = venv.core.layout

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadformation import benchmark as bm
 from quadformation import list_scenarios
 from quadformation.envs.core import build_core as make_core
 from quadformation.policies import POLICIES, ExpertPolicy
+from quadformation.studies import benchmark as bm
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SHORT = {"time": {"duration": 5.0}}

@@ -31,7 +31,6 @@ with warnings.catch_warnings():  # torchrl's and BenchMARL's own import-time dep
     from torchrl.envs.utils import check_env_specs
 
     import quadformation as qf
-    from quadformation.benchmark import SUITES
     from quadformation.benchmarl import (
         TASK_CONFIG_KEYS,
         QuadformationClass,
@@ -39,6 +38,7 @@ with warnings.catch_warnings():  # torchrl's and BenchMARL's own import-time dep
         check_task_config,
     )
     from quadformation.envs.core import build_core
+    from quadformation.studies.benchmark import SUITES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "baselines" / "benchmarl_mappo.py"

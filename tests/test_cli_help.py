@@ -41,8 +41,8 @@ def test_help_has_no_rest_markup(argv: list[str], capsys: pytest.CaptureFixture[
 def test_render_help_documents_every_option_and_policy(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from quadformation.benchmark import LEARNED_POLICIES
     from quadformation.policies import POLICIES
+    from quadformation.studies.benchmark import LEARNED_POLICIES
 
     out = " ".join(_help(["render"], capsys).split())
     for name in (*POLICIES, *LEARNED_POLICIES):

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from quadformation.envs.core import build_core
-from quadformation.observation import SLOT
 from quadformation.policies import make_policy
 from quadformation.scenario import load_scenario
+from quadformation.task.observation import SLOT
 
 RING = {"kind": "ring"}
 

@@ -13,8 +13,8 @@ import sys
 import numpy as np
 from numba import njit
 
-from quadformation import world
 from quadformation._compile import TARGET_VECTOR_BITS, prefer_wide_vectors
+from quadformation.sim import world
 
 ATTRIBUTE = '"prefer-vector-width"="512"'
 # float64 lanes of the target's widest vectors, and of LLVM's default preference
@@ -73,7 +73,8 @@ llvm.set_option("", "-pass-remarks-analysis=loop-vectorize")
 import numpy as np
 from numba import njit
 import quadformation as qf
-from quadformation import formation_v0, world
+from quadformation import formation_v0
+from quadformation.sim import world
 env = formation_v0.parallel_env(scenario="paper", action_mode="thrust_torque")
 obs, _ = env.reset(seed=0)
 qf.ExpertPolicy(env)(obs)

@@ -10,9 +10,11 @@ import types
 
 from numba import njit
 
-from quadformation import _compile, warmup, world
+from quadformation import _compile
 from quadformation.envs.core import world_mode
 from quadformation.scenario import load_scenario
+from quadformation.sim import world
+from quadformation.studies import warmup
 
 
 def _project_function(name: str) -> types.FunctionType:

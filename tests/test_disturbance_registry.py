@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadformation import disturbances as D
+from quadformation.sim import disturbances as D
 
 
 def test_every_component_lowers_to_a_known_form() -> None:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from numba import njit
 
-from quadformation import disturbances as D
 from quadformation import load_scenario
+from quadformation.sim import disturbances as D
 
 TIMES = np.array([0.0, 0.37, 1.0, 2.5, 7.3, 19.9])
 N_TIMES = len(TIMES)

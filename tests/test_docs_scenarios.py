@@ -10,9 +10,10 @@ from pathlib import Path
 import pytest
 
 import quadformation as qf
-from quadformation import disturbances, formations, references
 from quadformation import scenario as scn
 from quadformation.control.gains import PRESETS
+from quadformation.scenario import formations, references
+from quadformation.sim import disturbances
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "scenarios.md"

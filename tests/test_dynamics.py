@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from numba import njit
 
-from quadformation import dynamics, load_scenario, world
+from quadformation import load_scenario
 from quadformation._types import N_PARAMS, P_ARM, P_J, P_MASS, P_MOMENT, STATE_DIM
+from quadformation.sim import dynamics, world
 
 G = 9.81
 

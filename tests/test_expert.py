@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import quadformation as qf
-from quadformation import metrics
 from quadformation.control.gains import DEFAULT, PAPER, check_observer_gains
+from quadformation.task import metrics
 
 
 def _solved(name: str) -> bool:

@@ -9,9 +9,9 @@ from pettingzoo.test import parallel_api_test
 import quadformation as qf
 from quadformation import formation_v0
 from quadformation.envs.core import FAILED_DROP_OUT, FAILED_MOTOR_OUT, build_core
-from quadformation.observation import SLOT
 from quadformation.policies import make_policy
 from quadformation.scenario import load_scenario
+from quadformation.task.observation import SLOT
 
 
 def _fly(core, steps: int, seed: int = 0):

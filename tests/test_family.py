@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadformation import family
+from quadformation.studies import family
 
 COMMITTED = Path(__file__).resolve().parents[1] / "docs" / "results" / "family.json"
 

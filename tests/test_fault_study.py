@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from quadformation import fault_study
-from quadformation.benchmark import run_pair
+from quadformation.studies import fault_study
+from quadformation.studies.benchmark import run_pair
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = ROOT / "docs" / "results" / "faults.json"

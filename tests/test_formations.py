@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from quadformation import formations as F
+from quadformation.scenario import formations as F
 
 
 def _pairwise(x: np.ndarray) -> list[float]:

@@ -21,7 +21,6 @@ from hypothesis import strategies as st
 
 from quadformation import Scenario, list_scenarios, load_scenario
 from quadformation.control.gains import Gains
-from quadformation.disturbances import DISTURBANCE_TYPES
 from quadformation.envs.formation import OBS_BOUND
 from quadformation.formation_v0 import parallel_env
 from quadformation.scenario import (
@@ -33,6 +32,7 @@ from quadformation.scenario import (
     TimeConfig,
     Vehicle,
 )
+from quadformation.sim.disturbances import DISTURBANCE_TYPES
 
 SETTINGS = settings(
     max_examples=150,

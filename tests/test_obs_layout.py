@@ -8,7 +8,7 @@ import numpy as np
 
 from quadformation import _obs_layout as L
 from quadformation.envs.core import build_core
-from quadformation.learn import error_indices
+from quadformation.policies.learn import error_indices
 from quadformation.scenario import load_scenario
 
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import pytest
 
-from quadformation import benchmark
-from quadformation.reproduce import WINDOW, Config, run_configuration
+from quadformation.studies import benchmark
+from quadformation.studies.reproduce import WINDOW, Config, run_configuration
 
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 # Relative tolerances of docs/reproduction.md, "Results on other machines".

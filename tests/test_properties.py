@@ -8,7 +8,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from quadformation import Scenario, world
+from quadformation import Scenario
+from quadformation.sim import world
 
 SETTINGS = settings(
     max_examples=25,

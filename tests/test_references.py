@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadformation import references as R
+from quadformation.scenario import references as R
 
 REFS = [
     R.Helix(),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import re
 import sys
 from importlib import metadata
@@ -75,10 +76,23 @@ def test_citation_file_describes_this_software() -> None:
     assert titles and all(title in readme for title in titles)
 
 
+def _defines_things(init: Path) -> bool:
+    """Whether a package's ``__init__.py`` holds code of its own (a class or a function
+    other than a lazy ``__getattr__``), not only a docstring and re-exports."""
+    tree = ast.parse(init.read_text(encoding="utf-8"))
+    return any(
+        isinstance(node, ast.ClassDef)
+        or (isinstance(node, ast.FunctionDef) and node.name != "__getattr__")
+        for node in tree.body
+    )
+
+
 def test_contributing_names_every_module_and_only_real_ones() -> None:
     package = ROOT / "src" / "quadformation"
     modules = {
-        p.relative_to(package).as_posix() for p in package.rglob("*.py") if p.name != "__init__.py"
+        p.relative_to(package).as_posix()
+        for p in package.rglob("*.py")
+        if p.name != "__init__.py" or _defines_things(p)
     }
     guide = (ROOT / "CONTRIBUTING.md").read_text(encoding="utf-8")
     section = guide.split("## Where each kind of change goes")[1].split("\n## ")[0]

@@ -14,7 +14,7 @@ pytest.importorskip("matplotlib")
 iio = pytest.importorskip("imageio.v2")
 
 from quadformation import load_scenario  # noqa: E402
-from quadformation.render import TeamRenderer, thrust_axes, write_video  # noqa: E402
+from quadformation.studies.render import TeamRenderer, thrust_axes, write_video  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -121,10 +121,10 @@ def test_human_headless_returns_none_without_warning(scenario, caplog):
     r.update(_state(scenario, 0.0), 0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with caplog.at_level(logging.INFO, logger="quadformation.render"):
+        with caplog.at_level(logging.INFO, logger="quadformation.studies.render"):
             assert r.render() is None
             assert r.render() is None
-    msgs = [rec for rec in caplog.records if rec.name == "quadformation.render"]
+    msgs = [rec for rec in caplog.records if rec.name == "quadformation.studies.render"]
     assert len(msgs) == 1
     assert "display" in msgs[0].getMessage()
     r.close()
@@ -198,7 +198,7 @@ def test_plotting_is_imported_lazily():
     import sys
 
     code = (
-        "import sys, quadformation.render; "
+        "import sys, quadformation.studies.render; "
         "bad = [m for m in ('matplotlib', 'imageio') if m in sys.modules]; "
         "sys.exit(str(bad) if bad else 0)"
     )
@@ -230,7 +230,7 @@ def _rollout(scenario, steps: int = 6) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_view_limits_hold_the_whole_rollout(scenario):
-    from quadformation.render import view_limits
+    from quadformation.studies.render import view_limits
 
     states, times = _rollout(scenario)
     lo, hi = view_limits(scenario, states[:, :, 0:3], times)
@@ -242,7 +242,7 @@ def test_view_limits_hold_the_whole_rollout(scenario):
 
 
 def test_fixed_limits_do_not_rescale(scenario):
-    from quadformation.render import view_limits
+    from quadformation.studies.render import view_limits
 
     states, times = _rollout(scenario)
     lo, hi = view_limits(scenario, states[:, :, 0:3], times)
@@ -280,7 +280,7 @@ def test_large_team_legend_has_one_drone_entry():
 
 
 def test_render_frames_and_bad_limits(scenario):
-    from quadformation.render import render_frames
+    from quadformation.studies.render import render_frames
 
     states, times = _rollout(scenario, steps=5)
     frames = render_frames(scenario, states, times, every=2, width=160, height=120)
@@ -305,8 +305,8 @@ def test_cli_render_takes_benchmark_policies(tmp_path, capsys):
 
 def test_cli_render_learned_policy(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from quadformation.benchmark import weights_path
     from quadformation.cli import main
+    from quadformation.studies.benchmark import weights_path
 
     try:
         weights_path("residual-ppo")
@@ -319,7 +319,7 @@ def test_cli_render_learned_policy(tmp_path):
 
 
 def test_thrust_axes_are_the_kernels_thrust_direction() -> None:
-    from quadformation.dynamics import thrust_direction
+    from quadformation.sim.dynamics import thrust_direction
 
     att = np.random.default_rng(1).uniform(-3, 3, (20, 3))
     want = np.array([thrust_direction.py_func(*a) for a in att])

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from quadformation import reproduce as rp
+from quadformation.studies import reproduce as rp
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = (
@@ -182,7 +182,7 @@ def test_format_table_placeholders() -> None:
 def test_module_imports_without_matplotlib() -> None:
     code = (
         "import sys; sys.modules['matplotlib'] = None; sys.modules['tqdm'] = None\n"
-        "import quadformation.reproduce as rp\n"
+        "import quadformation.studies.reproduce as rp\n"
         "assert list(rp._bar([1, 2], True, 'x')) == [1, 2]\n"
     )
     src = str(Path(rp.__file__).resolve().parents[1])

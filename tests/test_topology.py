@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadformation import topology as T
+from quadformation.scenario import topology as T
 
 
 def test_paper_exact_values() -> None:
@@ -208,7 +208,8 @@ def test_weights_are_bounded_and_arguments_typed() -> None:
 
 
 def test_make_builds_every_kind_as_the_scenario_files_do() -> None:
-    from quadformation import load_scenario, topology
+    from quadformation import load_scenario
+    from quadformation.scenario import topology
 
     assert set(topology.KINDS) == {*topology.BUILDERS, "adjacency"}
     direct = topology.make("ring", 6, leader=[0, 2])

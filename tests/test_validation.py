@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from quadformation import _validate as V
-from quadformation import formations as F
 from quadformation import load_scenario, simulate
-from quadformation import references as R
-from quadformation import topology as T
 from quadformation.control.gains import Gains
 from quadformation.scenario import Scenario
+from quadformation.scenario import formations as F
+from quadformation.scenario import references as R
+from quadformation.scenario import topology as T
 
 BASE: dict[str, Any] = {
     "n_agents": 3,
@@ -347,7 +347,7 @@ def test_physics_step_and_substeps_are_bounded() -> None:
 
 
 def test_simulate_refuses_logs_too_large_to_allocate() -> None:
-    from quadformation.rollout import MAX_LOG_ENTRIES
+    from quadformation.studies.rollout import MAX_LOG_ENTRIES
 
     with pytest.raises(ValueError, match=r"10000001 samples × 3 agents .* at most 8000000") as e:
         simulate("paper", duration=1e5)

@@ -7,9 +7,10 @@ import copy
 import numpy as np
 import pytest
 
-from quadformation import load_scenario, world
+from quadformation import load_scenario
 from quadformation._types import P_J, P_MASS
 from quadformation.control import laws
+from quadformation.sim import world
 
 ARRAYS = ("x", "t", "ctrl", "params", "u_real", "lumped_position", "lumped_attitude", "applied")
 CHANNEL = ("constant", "bias", "sinusoids", "steps", "gust_state")

@@ -9,12 +9,15 @@ from __future__ import annotations
 from importlib import metadata as _metadata
 from typing import Any
 
+from . import _moved
 from .codes import CRASH_REASONS, CrashCode
 from .control.gains import Gains
 from .policies import ExpertPolicy, make_policy
 from .registration import FORMATION_V0, register_envs
-from .rollout import Rollout, simulate
 from .scenario import Scenario, list_scenarios, load_scenario
+from .studies.rollout import Rollout, simulate
+
+_moved.install()  # the 0.1 module paths (quadformation.world, ...) stay importable
 
 try:  # the one release number is pyproject.toml's, read from the installed metadata
     __version__ = _metadata.version("quadformation")
@@ -64,6 +67,13 @@ def make_torchrl_env(
 
 
 register_envs()
+
+
+def __getattr__(name: str) -> Any:
+    if name in _moved.MOVED:  # ``quadformation.world`` and the other 0.1 module paths
+        return _moved.attribute(name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "CRASH_REASONS",

@@ -11,8 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .backends import BACKENDS
 from .policies.analytic import POLICIES as ANALYTIC_POLICIES
+from .studies.backends import BACKENDS
 
 # reST markup that help texts taken from docstrings may carry: roles (:func:`x`),
 # ``literals`` and `interpreted text`.
@@ -68,7 +68,7 @@ def _policy_names() -> list[str]:
 
 
 def _add_backend_arguments(parser: argparse.ArgumentParser, jobs: str) -> None:
-    """``--backend`` and ``--address`` of a study whose jobs ``quadformation.backends`` runs."""
+    """``--backend`` and ``--address`` of a study whose jobs ``studies.backends`` runs."""
     parser.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -85,7 +85,7 @@ def _add_backend_arguments(parser: argparse.ArgumentParser, jobs: str) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from .studies.reproduce import reproduce
 
     reproduce(args.out, quick=args.quick, progress=not args.no_progress)
     print(f"wrote {Path(args.out) / 'metrics.md'}")
@@ -94,7 +94,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _benchmark(args: argparse.Namespace) -> int:
-    from .benchmark import run_benchmark
+    from .studies.benchmark import run_benchmark
 
     run_benchmark(
         [p for p in args.policies.split(",") if p],
@@ -111,7 +111,7 @@ def _benchmark(args: argparse.Namespace) -> int:
 
 
 def _faults(args: argparse.Namespace) -> int:
-    from .fault_study import run
+    from .studies.fault_study import run
 
     rows = run(
         args.out,
@@ -131,7 +131,7 @@ def _faults(args: argparse.Namespace) -> int:
 
 
 def _family(args: argparse.Namespace) -> int:
-    from .family import run
+    from .studies.family import run
 
     report = run(
         args.out,
@@ -151,7 +151,7 @@ def _render(args: argparse.Namespace) -> int:
 
     from .formation_v0 import parallel_env
     from .policies.registry import resolve_policy
-    from .render import render_frames, write_video
+    from .studies.render import render_frames, write_video
 
     overrides = {"time": {"duration": args.seconds}} if args.seconds else {}
     env = parallel_env(scenario=args.scenario, **overrides)
@@ -189,7 +189,7 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from .rollout import simulate
+    from .studies.rollout import simulate
 
     r = simulate(
         args.scenario,
@@ -205,7 +205,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _compile(args: argparse.Namespace) -> int:
     from ._compile import TARGET_VECTOR_BITS, target_cpu
-    from .warmup import compile_all
+    from .studies.warmup import compile_all
 
     cpu, _ = target_cpu()
     print(f"compiling every kernel for {cpu} ({TARGET_VECTOR_BITS}-bit vectors)", flush=True)

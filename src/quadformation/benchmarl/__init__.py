@@ -17,7 +17,7 @@
     )
     experiment.run()
 
-One task per benchmark scenario (``quadformation.benchmark.SUITES``), each built
+One task per benchmark scenario (``quadformation.studies.benchmark.SUITES``), each built
 on the native batched TorchRL env (``quadformation.make_torchrl_env``); see
 docs/benchmarl.md. ``import quadformation`` does not import this subpackage (nor
 torch, nor BenchMARL).

@@ -155,7 +155,7 @@ class QuadformationClass(TaskClass):
         return False
 
     def has_render(self, env: EnvBase) -> bool:
-        """No: the TorchRL env has no ``render()`` (``quadformation.render`` draws logged
+        """No: the TorchRL env has no ``render()`` (``quadformation.studies.render`` draws logged
         rollouts instead)."""
         return False
 
@@ -215,7 +215,7 @@ class QuadformationClass(TaskClass):
 
 
 class QuadformationTask(Task):
-    """The quadformation tasks: one per scenario of ``quadformation.benchmark.SUITES``
+    """The quadformation tasks: one per scenario of ``quadformation.studies.benchmark.SUITES``
     (``paper``, ``stress`` and ``faults``), configured by ``conf/<task>.yaml``."""
 
     PAPER = None

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from ..actions import DEFAULT_ACCELERATION_SCALE
 from ..codes import CRASH_REASONS as CRASH_REASONS  # re-exported: names of the codes
 from ..scenario import SECTIONS, Scenario, load_scenario
+from ..task.actions import DEFAULT_ACCELERATION_SCALE
 from ..task.core import ACTION_MODES as ACTION_MODES
 from ..task.core import FAILED_DROP_OUT as FAILED_DROP_OUT
 from ..task.core import FAILED_MOTOR_OUT as FAILED_MOTOR_OUT

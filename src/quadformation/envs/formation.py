@@ -10,9 +10,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..actions import DEFAULT_ACCELERATION_SCALE, as_real_array, check_actions
 from ..scenario import Scenario
-from ..world import team_errors
+from ..sim.world import team_errors
+from ..task.actions import DEFAULT_ACCELERATION_SCALE, as_real_array, check_actions
 from .core import (
     CORE_ARGUMENTS,
     build_core,
@@ -40,7 +40,7 @@ class RenderingMixin:
     def _render_update(self) -> None:
         if self.render_mode is None:
             return
-        from ..render import follow
+        from ..studies.render import follow
 
         self._renderer = follow(self._renderer, self.scenario, self.render_mode, self.core.state)
 
@@ -81,7 +81,7 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     (weight, error, velocity error), the previous action, and per in-neighbour slot
     (padded to the max in-degree) [mask, a_ij, p_i − p_j − Δ_ij, v_i − v_j];
     optionally absolute positions. ``env.obs_layout.split(obs)`` names the parts;
-    see ``quadformation.observation`` and docs/env.md for the table.
+    see ``quadformation.task.observation`` and docs/env.md for the table.
 
     ## Rewards
     ``reward_mode="team"``: every agent gets

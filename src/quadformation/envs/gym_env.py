@@ -14,9 +14,9 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..actions import as_real_array, check_actions
 from ..scenario import Scenario
-from ..world import team_errors
+from ..sim.world import team_errors
+from ..task.actions import as_real_array, check_actions
 from .core import build_core, check_reset_options, check_seed, reject_unknown_kwargs
 from .formation import ENV_ARGUMENTS, OBS_BOUND, RenderingMixin
 

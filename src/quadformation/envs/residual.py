@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..actions import as_real_array
 from ..policies import combine_residual, make_policy
+from ..task.actions import as_real_array
 
 
 class ResidualVecEnv(VecEnvWrapper):

@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from ..actions import as_real_array, check_actions
+from ..task.actions import as_real_array, check_actions
 from .core import FormationCore, check_seed
 from .formation import OBS_BOUND
 

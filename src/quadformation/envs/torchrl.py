@@ -42,7 +42,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..codes import CRASH_REASONS
-from ..world import team_errors
+from ..sim.world import team_errors
 from .core import FormationCore, build_core, reject_unknown_kwargs
 from .formation import OBS_BOUND
 

@@ -29,8 +29,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..actions import as_real_array, check_actions
-from ..world import team_errors
+from ..sim.world import team_errors
+from ..task.actions import as_real_array, check_actions
 from .core import (
     CORE_ARGUMENTS,
     build_core,

@@ -98,7 +98,7 @@ class HoverPolicy:
 
     def __init__(self, env: Any) -> None:
         core = _core(env)
-        from ..world import hover_command
+        from ..sim.world import hover_command
 
         cmd = hover_command(core.scenario, 1, core.mode)[0, 0]
         self._action = core.actions.to_normalized(cmd).astype(np.float32)

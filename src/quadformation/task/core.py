@@ -1,6 +1,6 @@
 """The batched formation task: B envs × n agents over the world, arrays in and out.
 
-:class:`FormationCore` owns a :class:`~quadformation.world.WorldState` of ``B``
+:class:`FormationCore` owns a :class:`~quadformation.sim.world.WorldState` of ``B``
 envs, the generators, the observation builder, the action scaling and the
 receivers' state (``[comms]``), and implements reset/step over arrays
 (B, n, ...): the world's step, then the task's terms (errors and crash checks,
@@ -16,12 +16,12 @@ import math
 import numpy as np
 from numba import njit
 
-from .. import world
 from .._types import Float32Array, FloatArray
-from ..actions import DEFAULT_ACCELERATION_SCALE, ActionScale, as_real_array, check_actions
-from ..comms import CommsModel, CommsState
-from ..observation import Observer, ObsLayout
 from ..scenario import Scenario
+from ..sim import world
+from ..sim.comms import CommsModel, CommsState
+from .actions import DEFAULT_ACCELERATION_SCALE, ActionScale, as_real_array, check_actions
+from .observation import Observer, ObsLayout
 from .reward import RewardConfig, capped, error_caps, local_errors, reward
 from .termination import (
     FAILED_DROP_OUT,

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import world
 from .._types import P_THRUST_CAP, FloatArray
 from ..codes import CrashCode
 from ..scenario import Scenario
+from ..sim import world
 
 #: ``failed`` codes (``infos["failed"]``): 0 none, then these.
 FAILED_MOTOR_OUT = 1

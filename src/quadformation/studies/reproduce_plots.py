@@ -1,6 +1,6 @@
 """The reproduction's figures: the paper's Figures 2-7 and the error-vs-time summary.
 
-:func:`plot_rollout` draws Figures 2-7 of one :class:`~quadformation.rollout.Rollout`
+:func:`plot_rollout` draws Figures 2-7 of one :class:`~quadformation.studies.rollout.Rollout`
 (trajectories, positions, attitudes, adjacent distances, estimated vs true
 disturbances) and :func:`plot_error_vs_time` the headline runs' max(E_f, E_c);
 their matplotlib helpers (legends, axis limits, moving means, Fig. 6's
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from ..task import metrics
 from .reproduce_tables import status
 from .rollout import Rollout
 

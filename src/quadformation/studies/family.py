@@ -16,7 +16,7 @@ on each of ``draws`` members (draw k from seed ``seed + k``, its episode reset
 with the same seed) and writes ``family.json``: per draw its parameters, T*
 (max(E_f, E_c) below 5 cm to the end), the final-10 s errors and how it ended,
 and the fraction solved (T* within the episode, no crash). It runs on any
-backend of :mod:`quadformation.backends`; ``docs/family.md`` shows the
+backend of :mod:`quadformation.studies.backends`; ``docs/family.md`` shows the
 committed run.
 """
 
@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from ..scenario import Scenario
 from . import backends
 from .benchmark import PairJob, run_pair
-from .scenario import Scenario
 
 GRAPHS = ("ring", "chain", "random")
 N_RANGE = (4, 12)

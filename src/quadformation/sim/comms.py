@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._types import FloatArray
-from .scenario import Scenario
+from .._types import FloatArray
+from ..scenario import Scenario
 
 #: Entries of a message: p (3), v (3).
 MESSAGE = 6

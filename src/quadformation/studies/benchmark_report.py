@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from ..task import metrics
 from .benchstats import METRICS
 
 # Headline columns of results.md: (metric, column title).

@@ -11,7 +11,7 @@ import sys
 from collections.abc import Iterable, Iterator
 from typing import Any
 
-from ._compile import while_compiling
+from .._compile import while_compiling
 
 COMPILING = "compiling kernels (once per machine)"
 

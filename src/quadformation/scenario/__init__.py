@@ -37,11 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from . import _validate as V
+from .. import _validate as V
+from ..control.gains import Gains, get_gains
+from ..sim.disturbances import ATTITUDE_UNITS, Channel, channel_from_specs
+from ..sim.dynamics import INTEGRATORS
 from . import formations, references, topology
-from .control.gains import Gains, get_gains
-from .disturbances import ATTITUDE_UNITS, Channel, channel_from_specs
-from .dynamics import INTEGRATORS
 
 try:
     import tomllib
@@ -751,9 +751,9 @@ def _build(spec: Mapping[str, Any]) -> Scenario:
 
 
 def _scenario_dirs() -> list[Path]:
-    here = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parents[1]  # the installed package, or src/quadformation
     # Installed wheel: files copied into the package; source checkout: top-level envs/.
-    return [p for p in (here / "scenarios", here.parents[1] / "envs") if p.is_dir()]
+    return [p for p in (package / "scenarios", package.parents[1] / "envs") if p.is_dir()]
 
 
 def list_scenarios() -> list[str]:

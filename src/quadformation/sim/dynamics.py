@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _vmath as vm
-from ._compile import calls_helpers, inlined
-from ._types import (
+from .. import _vmath as vm
+from .._compile import calls_helpers, inlined
+from .._types import (
     N_PARAMS,
     P_ARM,
     P_J,

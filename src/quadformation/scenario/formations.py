@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from . import _validate as V
-from ._validate import MAX_LENGTH
+from .. import _validate as V
+from .._validate import MAX_LENGTH
 
 __all__ = [
     "FORMATIONS",

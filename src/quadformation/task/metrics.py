@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._types import FloatArray
+from .._types import FloatArray
 
 # A run counts as diverged when it crashed, went non-finite, or its steady-state
 # error (RMS of max(E_f, E_c) over the final window) exceeds this, in metres.

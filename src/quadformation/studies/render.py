@@ -38,11 +38,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._types import ATT, POS, STATE_DIM
-from .metrics import thrust_axes
+from .._types import ATT, POS, STATE_DIM
+from ..task.metrics import thrust_axes
 
 if TYPE_CHECKING:
-    from .scenario import Scenario
+    from ..scenario import Scenario
 
 __all__ = [
     "RENDER_MODES",
@@ -54,7 +54,7 @@ __all__ = [
     "write_video",
 ]
 
-logger = logging.getLogger("quadformation.render")
+logger = logging.getLogger("quadformation.studies.render")
 
 RENDER_MODES = ("rgb_array", "human")
 VIDEO_SUFFIXES = (".gif", ".mp4")

@@ -42,15 +42,14 @@ from typing import Any
 import numpy as np
 from numba import njit, prange
 
-from . import _packed as P
-from . import _vmath as vm
-from . import dynamics, metrics
-from ._compile import PARALLEL_BATCH as PARALLEL_BATCH  # re-exported
-from ._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
-from ._modes import COMMAND_DIM as COMMAND_DIM  # re-exported
-from ._modes import MODE_ACCEL, MODE_ACCEL_IDEAL, MODE_THRUST_TORQUE
-from ._modes import MODES as MODES  # re-exported
-from ._types import (
+from .. import _packed as P
+from .. import _vmath as vm
+from .._compile import PARALLEL_BATCH as PARALLEL_BATCH  # re-exported
+from .._compile import inlined, prefer_wide_vectors, serial_and_threaded, specialised
+from .._modes import COMMAND_DIM as COMMAND_DIM  # re-exported
+from .._modes import MODE_ACCEL, MODE_ACCEL_IDEAL, MODE_THRUST_TORQUE
+from .._modes import MODES as MODES  # re-exported
+from .._types import (
     N_PARAMS,
     P_ARM,
     P_ARM_NOM,
@@ -64,9 +63,11 @@ from ._types import (
     STATE_DIM,
     FloatArray,
 )
-from .control import laws
+from ..control import laws
+from ..scenario import Scenario
+from ..task import metrics
+from . import dynamics
 from .disturbances import ChannelArrays, series_points, series_size, series_start
-from .scenario import Scenario
 
 # Inner-loop state per agent (slots ``_packed.IL_*``): [ω̂ (3), d̂' (3),
 # differentiator z (3 axes × 3), initialised].

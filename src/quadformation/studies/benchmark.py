@@ -78,12 +78,12 @@ Errors are RMS over the finite samples (a ``non_finite`` crash's last sample
 is left out; ``crashed`` records it). Episodes are not auto-reset: an env that
 ends is reset in place and ignored for the rest of the batch.
 
-Aggregation (:mod:`quadformation.benchstats`): per metric, over the episodes
+Aggregation (:mod:`quadformation.studies.benchstats`): per metric, over the episodes
 with a value, ``mean`` and ``ci95 = mean ± t(0.975, m−1)·s/√m`` (Student t;
 scipy's quantile if installed, else a table for df 1…30 and 1.96 beyond). With
 one value the interval is ``[mean, mean]``; with none, mean and interval are None.
 
-Outputs (``out`` directory, :mod:`quadformation.benchmark_report`)
+Outputs (``out`` directory, :mod:`quadformation.studies.benchmark_report`)
 -------------------------------------------------------------------
 ``results.json`` (list of rows), ``results.csv``, ``results.md`` (headline
 table), ``plots/final_formation_error.png``, ``plots/return.png`` (bars per
@@ -107,20 +107,11 @@ from typing import Any
 
 import numpy as np
 
-from . import backends, metrics, world
-from . import progress as progress_bars
-from .benchmark_report import (  # noqa: F401  (re-exported)
-    HEADLINE,
-    markdown_table,
-    write_plots,
-    write_results,
-)
-from .benchstats import METRICS, curve_mean, summarize, t_quantile_975  # noqa: F401  (re-exported)
-from .codes import CRASH_REASONS
-from .envs.core import build_core as make_core
-from .policies.base import BatchPolicy, CallablePolicy  # noqa: F401  (re-exported)
-from .policies.registry import _check_policy_spec, _policy_label, resolve_policy
-from .policies.sb3 import (  # noqa: F401  (re-exported: the benchmark's names before 0.2)
+from ..codes import CRASH_REASONS
+from ..envs.core import build_core as make_core
+from ..policies.base import BatchPolicy, CallablePolicy  # noqa: F401  (re-exported)
+from ..policies.registry import _check_policy_spec, _policy_label, resolve_policy
+from ..policies.sb3 import (  # noqa: F401  (re-exported: the benchmark's names before 0.2)
     LEARNED_POLICIES,
     MODEL_KINDS,
     TRAINING_COMMAND,
@@ -129,8 +120,19 @@ from .policies.sb3 import (  # noqa: F401  (re-exported: the benchmark's names b
     read_model_metadata,
     weights_path,
 )
-from .scenario import Scenario, list_scenarios, load_scenario
-from .task.core import FormationCore
+from ..scenario import Scenario, list_scenarios, load_scenario
+from ..sim import world
+from ..task import metrics
+from ..task.core import FormationCore
+from . import backends
+from . import progress as progress_bars
+from .benchmark_report import (  # noqa: F401  (re-exported)
+    HEADLINE,
+    markdown_table,
+    write_plots,
+    write_results,
+)
+from .benchstats import METRICS, curve_mean, summarize, t_quantile_975  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
 
@@ -441,7 +443,7 @@ def run_benchmark(
         overrides: scenario sections merged into every scenario, e.g.
             ``{"time": {"duration": 5.0}}``.
         plots: draw the plots into ``out/plots`` (needs matplotlib).
-        backend: where the pairs run (:data:`quadformation.backends.BACKENDS`):
+        backend: where the pairs run (:data:`quadformation.studies.backends.BACKENDS`):
             ``"local"``, one after another in this process, or ``"ray"``, one
             Ray task per pair. Each pair is seeded the same way on either, so
             the rows are the same.

@@ -22,8 +22,8 @@ per gains and period with derivative "n/a"), and writes to ``out``::
     figures/error_vs_time.png          max(E_f, E_c) of the headline runs
 
 Every number in docs/reproduction.md comes from these files. The tables are
-drawn by :mod:`quadformation.reproduce_tables`, the figures by
-:mod:`quadformation.reproduce_plots` (their names are re-exported here).
+drawn by :mod:`quadformation.studies.reproduce_tables`, the figures by
+:mod:`quadformation.studies.reproduce_plots` (their names are re-exported here).
 matplotlib (Agg) and tqdm are imported lazily; the module imports with numpy alone.
 """
 
@@ -41,9 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, metrics
+from .. import __version__
+from ..control.gains import PRESETS, check_observer_gains
+from ..scenario import load_scenario
+from ..task import metrics
 from . import progress as progress_bars
-from .control.gains import PRESETS, check_observer_gains
 from .reproduce_plots import plot_error_vs_time, plot_rollout
 from .reproduce_tables import (
     TABLE_COLUMNS,  # noqa: F401  (re-exported)
@@ -57,7 +59,6 @@ from .reproduce_tables import (
 )
 from .rollout import PLANTS as rollout_plants
 from .rollout import Rollout, simulate
-from .scenario import load_scenario
 
 GAINS = ("paper", "default")
 PLANTS = tuple(rollout_plants)  # "coupled", "ideal": simulate's plants

@@ -25,8 +25,8 @@ import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-from . import _obs_layout as L
-from .observation import SLOT, ObsLayout
+from .. import _obs_layout as L
+from ..task.observation import SLOT, ObsLayout
 
 
 def error_indices(layout: ObsLayout) -> tuple[list[int], list[int], list[int]]:

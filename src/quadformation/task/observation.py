@@ -18,7 +18,7 @@ Each agent's observation is one flat float32 vector with this layout
     neighbour_age     (K)  with [comms]: age of each slot's data, s (0 where padded)
     leader_age        (1)  with [comms]: age of the leader data, s (0 when b_i = 0)
 
-With ``[comms]`` (:mod:`quadformation.comms`), p_j, v_j and χ_d, χ̇_d are the
+With ``[comms]`` (:mod:`quadformation.sim.comms`), p_j, v_j and χ_d, χ̇_d are the
 last values received (``Received``), and the mask, a_ij and b_i those of the
 graph in force; K is the largest in-degree over the graphs. Without it they are
 the live values of the ``[topology]``.
@@ -38,11 +38,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import prange
 
-from . import _obs_layout as L
-from ._compile import PARALLEL_BATCH, serial_and_threaded
-from ._types import Float32Array, FloatArray
-from .comms import CommsModel, Received
-from .scenario import Scenario
+from .. import _obs_layout as L
+from .._compile import PARALLEL_BATCH, serial_and_threaded
+from .._types import Float32Array, FloatArray
+from ..scenario import Scenario
+from ..sim.comms import CommsModel, Received
 
 _PARTS_FIXED = L.FIXED
 SLOT = L.SLOT
@@ -217,7 +217,7 @@ class Observer:
     """Builds observations for a scenario and layout (a new array per call, float32 by
     default; ``dtype=np.float64`` keeps the values as computed, for control studies).
 
-    ``comms``: the scenario's :class:`~quadformation.comms.CommsModel` when it has
+    ``comms``: the scenario's :class:`~quadformation.sim.comms.CommsModel` when it has
     communication faults (then every call passes what the receivers hold).
     """
 

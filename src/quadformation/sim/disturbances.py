@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from . import _validate as V
-from . import _vmath as vm
-from ._compile import calls_helpers, inlined
-from ._types import FloatArray
+from .. import _validate as V
+from .. import _vmath as vm
+from .._compile import calls_helpers, inlined
+from .._types import FloatArray
 
 ATTITUDE_UNITS = ("angular_acceleration", "torque")
 

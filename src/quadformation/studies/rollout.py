@@ -10,16 +10,16 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
-from ._packed import IL_DHAT
-from ._types import FloatArray
-from .actions import DEFAULT_ACCELERATION_SCALE
-from .codes import CRASH_REASONS
-from .control.expert import make_expert
-from .control.gains import Gains, get_gains
-from .scenario import Scenario, load_scenario
-from .task.core import FormationCore
-from .world import team_errors
+from .._packed import IL_DHAT
+from .._types import FloatArray
+from ..codes import CRASH_REASONS
+from ..control.expert import make_expert
+from ..control.gains import Gains, get_gains
+from ..scenario import Scenario, load_scenario
+from ..sim.world import team_errors
+from ..task import metrics
+from ..task.actions import DEFAULT_ACCELERATION_SCALE
+from ..task.core import FormationCore
 
 PLANTS = {"coupled": "finite_time", "ideal": "ideal"}
 

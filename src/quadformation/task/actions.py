@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._modes import COMMAND_DIM, MODE_THRUST_TORQUE, MODES
-from ._types import FloatArray
-from .scenario import Scenario
+from .._modes import COMMAND_DIM, MODE_THRUST_TORQUE, MODES
+from .._types import FloatArray
+from ..scenario import Scenario
 
 DEFAULT_ACCELERATION_SCALE = 40.0  # m/s²; see docs/env.md for how it was chosen
 

@@ -11,11 +11,11 @@ dimension varied at a time:
 * ``motor_out``: agent 2's thrust capped at a fraction of T_max from 10 s on;
 * ``drop_out``: agent k leaves the team at 10 s.
 
-Each point is a benchmark pair (:func:`quadformation.benchmark.run_pair`):
+Each point is a benchmark pair (:func:`quadformation.studies.benchmark.run_pair`):
 ``episodes`` episodes seeded ``seed + k``, the benchmark's metrics, the mean
 and its 95 % interval. It writes ``faults.json`` (the rows) and
 ``faults.png`` (final-10 s RMS errors against each fault), and runs on any
-backend of :mod:`quadformation.backends`. ``docs/faults.md`` shows the
+backend of :mod:`quadformation.studies.backends`. ``docs/faults.md`` shows the
 committed run.
 """
 
@@ -26,9 +26,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..scenario import load_scenario
 from . import backends
 from .benchmark import PairJob, run_pair
-from .scenario import load_scenario
 
 FAIL_TIME = 10.0  # s, when the failures of the sweep happen
 

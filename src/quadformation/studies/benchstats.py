@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-#: The per-episode metrics of a benchmark row (``quadformation.benchmark``'s docstring
+#: The per-episode metrics of a benchmark row (``quadformation.studies.benchmark``'s docstring
 #: defines each), each aggregated over the episodes by :func:`summarize`.
 METRICS = (
     "return",

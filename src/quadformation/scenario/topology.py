@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from . import _validate as V
-from ._validate import MAX_WEIGHT
+from .. import _validate as V
+from .._validate import MAX_WEIGHT
 
 __all__ = [
     "BUILDERS",

@@ -1,6 +1,6 @@
 """The reproduction's markdown tables: one formatter, and a spec per table.
 
-:func:`markdown` draws every table of :mod:`quadformation.reproduce`: a provenance
+:func:`markdown` draws every table of :mod:`quadformation.studies.reproduce`: a provenance
 comment, a header row, one line per result row and the footnote lines. A table is
 a :class:`Table` spec: its title, its columns (each a :class:`Column`: header text
 and a function from a row dict to its cell) and its footnote, so each public
@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from . import metrics
-from .control.gains import PRESETS
+from ..control.gains import PRESETS
+from ..task import metrics
 
 Row = dict[str, Any]
 _WINDOW = metrics.FINAL_WINDOW  # s, the final window of the rows' metrics

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from . import _validate as V
-from ._validate import MAX_LENGTH, MAX_RATE, MAX_SPEED
+from .. import _validate as V
+from .._validate import MAX_LENGTH, MAX_RATE, MAX_SPEED
 
 __all__ = [
     "REFERENCES",

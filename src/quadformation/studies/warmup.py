@@ -13,9 +13,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from ._compile import PARALLEL_BATCH
-from .control.laws import DERIVATIVE_SOURCES
-from .envs.core import ACTION_MODES, INNER_LOOPS, build_core
+from .._compile import PARALLEL_BATCH
+from ..control.laws import DERIVATIVE_SOURCES
+from ..envs.core import ACTION_MODES, INNER_LOOPS, build_core
 
 
 def workloads() -> list[tuple[str, dict[str, Any]]]:
@@ -42,7 +42,7 @@ def workloads() -> list[tuple[str, dict[str, Any]]]:
 def _exercise(num_envs: int, kwargs: dict[str, Any]) -> None:
     """Reset, step and observe a batch, and run the expert on it: every kernel that an
     env of these settings and this batch size calls."""
-    from .policies import ExpertPolicy
+    from ..policies import ExpertPolicy
 
     core = build_core("paper", num_envs, **kwargs)
     obs = core.reset(seed=0)
