@@ -90,6 +90,16 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def _preset_of(gains: qf.Gains) -> str:
+    """The name of the preset ``gains`` is (the training scenario's expert)."""
+    from quadformation.control.gains import PRESETS
+
+    for name, preset in PRESETS.items():
+        if preset == gains:
+            return name
+    raise ValueError(f"the training scenario's gains are no preset: {gains}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     if args.scratch:
@@ -159,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         "kind": "policy" if args.scratch else "residual",
         "scale": None if args.scratch else args.scale,
         "hold": 1 if args.scratch else args.hold,
+        # The expert the residual was trained on: the benchmark rebuilds that base.
+        "base_gains": None if args.scratch else _preset_of(qf.load_scenario(args.scenario).gains),
         "scenario": args.scenario,
         "episode_seconds": args.episode_seconds,
         "timesteps": args.timesteps,

@@ -246,6 +246,11 @@ _GAIN_KEYS = {
         "arctan(·/(u_r + g)), which differs only without a cone and when u_r + g < 0",
     ),
     "position_observer": ("", "compensate δ̂ in (23); `false`: the no-observer ablation"),
+    "consensus_weights": (
+        "",
+        "weights of (23)'s neighbour and leader terms: `graph` (a_ij, b_i as given, the "
+        "paper) or `normalised` (divided by d_i + b_i, the `default` preset's)",
+    ),
     "attitude_observer": ("", "compensate d̂' in (32); `false`: the no-observer ablation"),
 }
 
@@ -623,6 +628,27 @@ def family_tables(path: Path | None = None) -> str:
     return "\n".join(out)
 
 
+def family_selection_table(path: Path | None = None) -> str:
+    """The committed selection sweep of the default's position-gain multiple, on the
+    family's validation draws (``docs/results/family_selection.json``)."""
+    report = json.loads(
+        (path or BENCH_RESULTS / "family_selection.json").read_text(encoding="utf-8")
+    )
+    seeds = f"seeds {report['seed']} to {report['seed'] + report['draws'] - 1}"
+    out = [f"Validation draws ({seeds}), normalised weights, `{report['base']}`'s attitude loop:"]
+    out += ["", *_head("multiple c", "k_p", "k_d", "solved")]
+    for r in report["rows"]:
+        out.append(
+            _row(
+                f"{r['multiple']:g}",
+                f"{r['k_p']:g}",
+                f"{r['k_d']:g}",
+                f"{r['solved_fraction']:.0%}",
+            )
+        )
+    return "\n".join(out)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -694,6 +720,10 @@ _LIVE = {
     "<!-- live:family-weight-0.5 -->": lambda: family_tables(
         BENCH_RESULTS / "family_graph_weight_0.5.json"
     ),
+    "<!-- live:family-fast-attitude -->": lambda: family_tables(
+        BENCH_RESULTS / "family_fast_attitude.json"
+    ),
+    "<!-- live:family-selection -->": lambda: family_selection_table(),
 }
 
 

@@ -61,7 +61,7 @@ def test_the_graph_weight_run_draws_the_same_members() -> None:
         {k: m[k] for k in same} for m in base["members"]
     ]
     assert family.draw_scenario(3, 0.5).topology.weights.max() == 0.5
-    (got,) = family.run(None, draws=1, seed=2, graph_weight=0.5)["members"]
+    (got,) = family.run(None, draws=1, seed=2, graph_weight=0.5, gains=half["gains"])["members"]
     want = half["members"][2]
     assert got["centroid_error_rms_final"] == pytest.approx(
         want["centroid_error_rms_final"], rel=1e-6

@@ -40,7 +40,7 @@ def _close(got: Any, want: Any, rtol: float, where: str) -> None:
 @pytest.mark.parametrize(
     "cfg",
     [
-        Config("default", "coupled", "none", 0.01),  # the shipped preset (README)
+        Config("fast_attitude", "coupled", "none", 0.01),  # the minimal fix (README)
         Config("paper", "ideal", "n/a", 0.01),  # Theorem 11's setting
         Config("paper", "coupled", "none", 0.01),  # the printed design failing
     ],
@@ -103,7 +103,7 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
         return r
 
     failed, ideal = row("paper", "coupled"), row("paper", "ideal")
-    default = row("default", "coupled")
+    default = row("fast_attitude", "coupled")
     assert failed["crashed"] == "out_of_bounds"
     assert f"the 100 m bound at {failed['duration']:.2f} s" in readme
     assert f"{ideal['convergence_time_5cm']:.2f} s, steady RMS formation error " in readme
@@ -114,6 +114,19 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
     )
     assert f"E_f {_sig(default['formation_error_rms_final'])} m" in readme
     assert f"E_c {_sig(default['centroid_error_rms_final'])} m" in readme
+    # The shipped default: the family's solved share and its paper row of the benchmark.
+    family = json.loads((RESULTS / "family.json").read_text("utf-8"))
+    old = json.loads((RESULTS / "family_fast_attitude.json").read_text("utf-8"))
+    assert f"It solves {family['solved_fraction'] * 100:.0f} % of a generated family" in readme
+    assert f"`fast_attitude` solves {old['solved_fraction'] * 100:.0f} %" in readme
+    bench = json.loads((RESULTS / "policy_benchmark.json").read_text("utf-8"))
+    (expert,) = [r for r in bench if (r["policy"], r["scenario"]) == ("expert", "paper")]
+    (residual,) = [r for r in bench if (r["policy"], r["scenario"]) == ("residual-ppo", "paper")]
+    assert f"its T*5cm is {expert['convergence_time']['mean']:.2f} s" in readme
+    assert (
+        f"(T* {residual['convergence_time']['mean']:.2f} s against "
+        f"{expert['convergence_time']['mean']:.2f} s)" in readme
+    )
     cold = {
         p.stem: json.loads(p.read_text("utf-8"))["cold_start"]["first_step_s"]
         for p in RESULTS.glob("bench_*.json")

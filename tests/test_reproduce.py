@@ -82,7 +82,7 @@ def test_quick_grid_writes_tables(quick: tuple[Path, dict]) -> None:
     table = (out / "metrics.md").read_text(encoding="utf-8")
     header = "| " + " | ".join(c.replace("|", "\\|") for c in rp.TABLE_COLUMNS) + " |"
     assert header in table
-    body = [ln for ln in table.splitlines() if ln.startswith("| paper") or ln.startswith("| def")]
+    body = [ln for ln in table.splitlines() if ln.startswith("| paper") or ln.startswith("| fast")]
     assert len(body) == len(result["rows"])
     assert "never" in table  # the diverged runs never converge
     for name in (
@@ -109,7 +109,7 @@ def test_quick_observer_sweep(quick: tuple[Path, dict]) -> None:
         assert "observer_error_rms_attitude" in r
     table = (out / "observer_sweep.md").read_text(encoding="utf-8")
     assert table.count("| hexagon_ring |") == len(rp.SWEEP_RHO)
-    # the default's (30, 200) converges on hexagon_ring within the quick 20 s (the loss
+    # fast_attitude's (30, 200) converges on hexagon_ring within the quick 20 s (the loss
     # of track of (20, 50) there shows only later, in the full 30 s run)
     ring = {(r["rho1"], r["rho2"]): r for r in rows if r["scenario"] == "hexagon_ring"}
     assert ring[(30.0, 200.0)]["diverged"] is False
@@ -133,7 +133,7 @@ def test_headline_verdicts(quick: tuple[Path, dict]) -> None:
     assert paper["diverged"] is True
     assert paper["crashed"] == "out_of_bounds"
     assert 1.0 < paper["duration"] < 5.0
-    default = _row(rows, "default", "coupled", "none")
+    default = _row(rows, "fast_attitude", "coupled", "none")
     assert default["diverged"] is False
     assert default["crashed"] == ""
     assert default["convergence_time_5cm"] is not None

@@ -40,7 +40,8 @@ PG_ALPHA2 = 3  # α2 = 2α1/(1 + α1)
 PG_LAMBDA1 = 4  # λ1 of observer (20)
 PG_LAMBDA2 = 5  # λ2 of observer (20)
 PG_OBSERVER = 6  # 1.0: (23) compensates δ̂ of (20); 0.0: it does not
-N_POS_GAINS = 7
+PG_NORMALISE = 7  # 1.0: (23)'s weights a_ij, b_i divided by d_i + b_i; 0.0: as given
+N_POS_GAINS = 8
 
 # Actuator limits, ``world.limits_array(scenario)``.
 LIM_T_MIN = 0  # smallest thrust (N)

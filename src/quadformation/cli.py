@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .control.gains import PRESETS
 from .policies.analytic import POLICIES as ANALYTIC_POLICIES
 from .studies.backends import BACKENDS
 
@@ -138,6 +139,7 @@ def _family(args: argparse.Namespace) -> int:
         draws=args.draws,
         seed=args.seed,
         graph_weight=args.graph_weight,
+        gains=args.gains,
         backend=args.backend,
         address=args.address,
     )
@@ -273,6 +275,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         help="every edge's weight a_ij (the family's: 1); the same members are drawn",
+    )
+    fam.add_argument(
+        "--gains",
+        default="default",
+        choices=sorted(PRESETS),
+        help="the expert's gain preset (default: default); the same members are drawn",
     )
     _add_backend_arguments(fam, "the members")
     fam.set_defaults(func=_family)

@@ -59,6 +59,7 @@ def _expert_kernel(
     a1, a2 = pos_gains[P.PG_ALPHA1], pos_gains[P.PG_ALPHA2]
     lam1, lam2 = pos_gains[P.PG_LAMBDA1], pos_gains[P.PG_LAMBDA2]
     use_pobs = pos_gains[P.PG_OBSERVER] > 0.5
+    normalise = pos_gains[P.PG_NORMALISE] > 0.5
     a_p, a_d = att_gains[P.AG_A_P], att_gains[P.AG_A_D]
     b1, b2 = att_gains[P.AG_BETA1], att_gains[P.AG_BETA2]
     rho1, rho2 = att_gains[P.AG_RHO1], att_gains[P.AG_RHO2]
@@ -93,20 +94,34 @@ def _expert_kernel(
             st[P.EX_PREV_VEL + k] = v
         # (23): distributed finite-time formation law.
         bi = np.float64(o[L.LEADER_WEIGHT])
+        norm = 1.0
+        if normalise:
+            # Row-stochastic weights: a_ij/(d_i + b_i), b_i/(d_i + b_i).
+            total = bi
+            for s in range(K):
+                base = neigh_at + L.SLOT * s
+                if o[base + L.SLOT_MASK] > 0.5:
+                    total += np.float64(o[base + L.SLOT_WEIGHT])
+            if total > 0.0:
+                norm = 1.0 / total
         for k in range(3):
             acc = np.float64(o[L.REFERENCE_ACCEL + k])
             for s in range(K):
                 base = neigh_at + L.SLOT * s
                 if o[base + L.SLOT_MASK] > 0.5:
-                    w = np.float64(o[base + L.SLOT_WEIGHT])
+                    w = norm * np.float64(o[base + L.SLOT_WEIGHT])
                     acc -= w * (
                         k_p * laws.sig(np.float64(o[base + L.SLOT_POSITION + k]), a1)
                         + k_d * laws.sig(np.float64(o[base + L.SLOT_VELOCITY + k]), a2)
                     )
             if bi > 0.0:
-                acc -= bi * (
-                    k_p * laws.sig(np.float64(o[L.LEADER_ERROR + k]), a1)
-                    + k_d * laws.sig(np.float64(o[L.LEADER_VELOCITY + k]), a2)
+                acc -= (
+                    norm
+                    * bi
+                    * (
+                        k_p * laws.sig(np.float64(o[L.LEADER_ERROR + k]), a1)
+                        + k_d * laws.sig(np.float64(o[L.LEADER_VELOCITY + k]), a2)
+                    )
                 )
             if use_pobs:
                 acc -= st[P.EX_DELTA_HAT + k]

@@ -1,17 +1,23 @@
 """Controller and observer gains of Theorems 11 and 15, Lemmas 10 and 14, with presets.
 
-Two presets ship:
+Three presets ship:
 
 * ``"paper"``: the printed gains of Section 4.1 (k_p = a_p = 3.5, k_d = a_d = 4.5,
   α1 = β1 = 3/4, λ1 = 4, λ2 = 1, ρ1 = 5, ρ2 = 2). Its attitude loop is as slow as
   its position loop; docs/reproduction.md measures what that does in the
   coupled plant.
-* ``"default"``: the paper's position loop and position observer unchanged, with
-  a faster attitude loop and attitude observer so that the inner loop realises
-  the virtual control the position loop assumes (time-scale separation), and a
-  60° cone limit on the thrust vector of (26) so that large formation errors
-  (many neighbours, far starts) cannot command a sideways or downward thrust.
-  The values and the measurement that chose them are in docs/reproduction.md.
+* ``"fast_attitude"`` (the default of 0.1): the paper's position loop and position
+  observer unchanged, with a faster attitude loop and attitude observer so that
+  the inner loop realises the virtual control the position loop assumes
+  (time-scale separation), and a 60° cone limit on the thrust vector of (26) so
+  that large formation errors (many neighbours, far starts) cannot command a
+  sideways or downward thrust. The values and the measurement that chose them are
+  in docs/reproduction.md, whose grid runs it.
+* ``"default"``: ``fast_attitude`` with the consensus weights of (23) divided by
+  each agent's d_i + b_i (row-stochastic) and the position gains 1.75x the
+  paper's. Without the normalisation an agent's gain grows with its number of
+  neighbours and, sampled at 10 ms behind the attitude loop, the law falls into a
+  limit cycle on larger teams; docs/family.md measures both on a generated family.
 """
 
 from __future__ import annotations
@@ -26,6 +32,12 @@ import numpy as np
 from .. import _packed as P
 from .. import _validate as V
 from .laws import DERIVATIVE_SOURCES, PITCH_FORMULAS
+
+# Weights of the consensus and leader terms of (23): "graph" uses a_ij and b_i
+# as given (the paper); "normalised" divides both by agent i's d_i + b_i
+# (row-stochastic weights), so that every agent's total gain is k_p, k_d
+# whatever its number of neighbours.
+CONSENSUS_WEIGHTS = ("graph", "normalised")
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,10 @@ class Gains:
             thrust back upward when u_r + g < 0 (it matters only without a cone).
         position_observer, attitude_observer: switch the observers' compensation
             on or off (off gives the "no observer" ablation).
+        consensus_weights: weights of the neighbour and leader terms of (23):
+            "graph" (a_ij and b_i as given, the paper) or "normalised"
+            (a_ij/(d_i + b_i) and b_i/(d_i + b_i), d_i = Σ_j a_ij: row-stochastic,
+            so an agent's total gain does not grow with its number of neighbours).
     """
 
     k_p: float = 3.5
@@ -72,13 +88,18 @@ class Gains:
     pitch_formula: str = "atan2"
     position_observer: bool = True
     attitude_observer: bool = True
+    consensus_weights: str = "graph"
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             where = f"gains.{f.name}"
-            if f.name in ("derivative", "pitch_formula"):
-                choices = DERIVATIVE_SOURCES if f.name == "derivative" else PITCH_FORMULAS
+            if f.name in ("derivative", "pitch_formula", "consensus_weights"):
+                choices = {
+                    "derivative": DERIVATIVE_SOURCES,
+                    "pitch_formula": PITCH_FORMULAS,
+                    "consensus_weights": CONSENSUS_WEIGHTS,
+                }[f.name]
                 V.check_choice(v, where, sorted(choices))
                 continue
             if f.type in ("bool", bool):
@@ -138,12 +159,23 @@ class Gains:
         a[P.PG_ALPHA1], a[P.PG_ALPHA2] = self.alpha1, self.alpha2
         a[P.PG_LAMBDA1], a[P.PG_LAMBDA2] = self.lambda1, self.lambda2
         a[P.PG_OBSERVER] = 1.0 if self.position_observer else 0.0
+        a[P.PG_NORMALISE] = 1.0 if self.consensus_weights == "normalised" else 0.0
         return a
 
 
 PAPER = Gains()
-DEFAULT = Gains(a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none", tilt_limit_deg=60.0)
-PRESETS: dict[str, Gains] = {"paper": PAPER, "default": DEFAULT}
+# 0.1's default: the paper's position loop with a faster attitude loop and the cone.
+FAST_ATTITUDE = Gains(
+    a_p=400.0, a_d=40.0, rho1=30.0, rho2=200.0, derivative="none", tilt_limit_deg=60.0
+)
+# The default since 0.2: fast_attitude with row-stochastic consensus weights, so that
+# an agent's total position-loop gain does not grow with its number of neighbours,
+# and the position gains 1.75x the paper's: the largest multiple that keeps the
+# outer loop's total velocity gain k_d = 7.9 1/s at about sqrt(a_p)/2.5 (time-scale
+# separation from the 20 rad/s attitude loop). Chosen on the generated family's
+# validation draws, seeds 1000-1099 (docs/family.md).
+DEFAULT = FAST_ATTITUDE.replace(consensus_weights="normalised", k_p=6.125, k_d=7.875)
+PRESETS: dict[str, Gains] = {"paper": PAPER, "fast_attitude": FAST_ATTITUDE, "default": DEFAULT}
 
 
 def get_gains(gains: str | Gains, where: str = "gains") -> Gains:

@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 
 from ..control.expert import make_expert
-from ..control.gains import Gains
+from ..control.gains import PRESETS, Gains
 
 #: The analytic policies, by name (:func:`make_analytic`).
-POLICIES = ("expert", "expert-no-observer", "linear-consensus", "hover")
+POLICIES = ("expert", "expert-fast-attitude", "expert-no-observer", "linear-consensus", "hover")
 
 
 def _core(env: Any) -> Any:
@@ -129,6 +129,8 @@ def make_analytic(name: str, env: Any) -> Any:
     g = core.scenario.gains
     if name == "expert":
         return ExpertPolicy(env)
+    if name == "expert-fast-attitude":  # 0.1's default: the residual-ppo's base
+        return ExpertPolicy(env, PRESETS["fast_attitude"])
     if name == "expert-no-observer":
         return ExpertPolicy(env, g.replace(position_observer=False, attitude_observer=False))
     if name == "linear-consensus":

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from .analytic import ExpertPolicy, combine_residual
 
@@ -75,6 +76,8 @@ class SB3Policy:
     ``hold`` steps after it, and held in between (the expert runs every step).
     ``seen``: the number of leading observation entries π reads (None: all); a
     model trained without ``[comms]`` reads the observation without its data ages.
+    ``base_gains``: the gains of the expert the residual was trained on (None: the
+    scenario's); a residual is only meaningful on top of the base it learned.
     """
 
     def __init__(
@@ -85,13 +88,14 @@ class SB3Policy:
         normalizer: ObservationNormalizer | None = None,
         hold: int = 1,
         seen: int | None = None,
+        base_gains: Gains | None = None,
     ) -> None:
         self.model = model
         self.seen = seen
         self.scale = scale
         self.normalizer = normalizer
         self.hold = hold
-        self.expert = ExpertPolicy(core) if scale is not None else None
+        self.expert = ExpertPolicy(core, base_gains) if scale is not None else None
         self._pi: np.ndarray | None = None
         self._age = np.zeros(core.batch * core.n_agents, dtype=np.int64)
 
@@ -215,4 +219,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         norm = ObservationNormalizer.from_metadata(
             norm, shape[0], f"model metadata {str(path.with_suffix('.json'))!r}"
         )
-    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen)
+    base = meta.get("base_gains")  # weights trained before 0.2 name fast_attitude here
+    base_gains = (
+        None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
+    )
+    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen, base_gains)

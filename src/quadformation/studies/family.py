@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..control.gains import Gains
 from ..scenario import Scenario
 from . import backends
 from .benchmark import PairJob, run_pair
@@ -40,11 +41,15 @@ CUBE = 10.0  # m, edge of the start cube
 DURATION = 60.0  # s
 
 
-def draw_spec(seed: int, graph_weight: float = 1.0) -> dict[str, Any]:
+def draw_spec(
+    seed: int, graph_weight: float = 1.0, gains: str | Gains = "default"
+) -> dict[str, Any]:
     """The scenario mapping of family member ``seed`` (see the module docstring).
 
     ``graph_weight``: every edge's weight a_ij (the family's is 1); the draws do
-    not depend on it, so a study of it compares the same members."""
+    not depend on it, so a study of it compares the same members. ``gains``: the
+    controller's gain preset or a :class:`~quadformation.control.gains.Gains` (the
+    family's is ``default``); the draws do not depend on it either."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(N_RANGE[0], N_RANGE[1] + 1))
     graph = str(rng.choice(GRAPHS))
@@ -71,13 +76,15 @@ def draw_spec(seed: int, graph_weight: float = 1.0) -> dict[str, Any]:
             "position": [{"type": "paper"}, {"type": "wind", "value": wind}],
             "attitude": [{"type": "paper"}],
         },
-        "controller": {"gains": "default"},
+        "controller": {"gains": gains}
+        if isinstance(gains, str)
+        else {"gains": "default", **gains.as_dict()},
     }
 
 
-def draw_scenario(seed: int, graph_weight: float = 1.0) -> Scenario:
+def draw_scenario(seed: int, graph_weight: float = 1.0, gains: str | Gains = "default") -> Scenario:
     """Family member ``seed`` as a validated :class:`~quadformation.scenario.Scenario`."""
-    return Scenario.from_dict(draw_spec(seed, graph_weight))
+    return Scenario.from_dict(draw_spec(seed, graph_weight, gains))
 
 
 def run(
@@ -86,6 +93,7 @@ def run(
     draws: int = 100,
     seed: int = 0,
     graph_weight: float = 1.0,
+    gains: str | Gains = "default",
     backend: str = "local",
     address: str | None = None,
 ) -> dict[str, Any]:
@@ -94,14 +102,14 @@ def run(
         raise ValueError(f"draws={draws!r}: expected a whole number >= 1")
     seeds = [seed + k for k in range(draws)]
     jobs = [
-        PairJob(draw_scenario(s, graph_weight), f"family_{s}", "expert", "expert", 1, s)
+        PairJob(draw_scenario(s, graph_weight, gains), f"family_{s}", "expert", "expert", 1, s)
         for s in seeds
     ]
     results = backends.run(run_pair, jobs, backend=backend, address=address)
     members = []
     for s, (row, _) in zip(seeds, results, strict=True):
         ep = row["per_episode"][0]
-        spec = draw_spec(s, graph_weight)
+        spec = draw_spec(s, graph_weight, gains)
         solved = ep["convergence_time"] is not None and not ep["crashed"]
         members.append(
             {
@@ -121,6 +129,7 @@ def run(
         "draws": draws,
         "seed": seed,
         "graph_weight": graph_weight,
+        "gains": gains if isinstance(gains, str) else gains.as_dict(),
         "solved_fraction": sum(m["solved"] for m in members) / draws,
         "members": members,
     }

@@ -2,7 +2,7 @@
 
 :func:`reproduce` runs every configuration of the grid
 
-    gains ("paper", "default") × plant ("coupled", "ideal")
+    gains ("paper", "fast_attitude") × plant ("coupled", "ideal")
         × Φ_d derivative source ("none", "levant", "linear")
         × control period T_c (1, 5, 10 ms)
 
@@ -60,7 +60,7 @@ from .reproduce_tables import (
 from .rollout import PLANTS as rollout_plants
 from .rollout import Rollout, simulate
 
-GAINS = ("paper", "default")
+GAINS = ("paper", "fast_attitude")
 PLANTS = tuple(rollout_plants)  # "coupled", "ideal": simulate's plants
 DERIVATIVES = ("none", "levant", "linear")
 CONTROL_PERIODS = (0.001, 0.005, 0.01)  # s
@@ -70,7 +70,7 @@ NO_DERIVATIVE = "n/a"  # label of the ideal plant's derivative source
 
 # The configurations drawn as the paper's Figures 2-7; the first two are the headline.
 FIGURE_CONFIGS = (
-    ("default", "coupled", "none", 0.01),
+    ("fast_attitude", "coupled", "none", 0.01),
     ("paper", "coupled", "none", 0.01),
     ("paper", "ideal", NO_DERIVATIVE, 0.01),
 )
@@ -91,13 +91,13 @@ class Config:
 
     @property
     def label(self) -> str:
-        """File-system label, e.g. ``default_coupled_none_10ms``."""
+        """File-system label, e.g. ``fast_attitude_coupled_none_10ms``."""
         d = "na" if self.derivative == NO_DERIVATIVE else self.derivative
         return f"{self.gains}_{self.plant}_{d}_{ms(self.control_period)}ms"
 
     @property
     def title(self) -> str:
-        """Human label, e.g. ``gains=default, plant=coupled, Φ̇_d: none, Tc=10 ms``."""
+        """Human label, e.g. ``gains=fast_attitude, plant=coupled, Φ̇_d: none, Tc=10 ms``."""
         return (
             f"gains={self.gains}, plant={self.plant}, Φ_d derivative: {self.derivative}, "
             f"Tc={ms(self.control_period)} ms"
@@ -203,7 +203,7 @@ def reproduce(out: str | Path, *, quick: bool = False, progress: bool = True) ->
 def attitude_gain_sweep(
     a_p_values: Sequence[float] = SWEEP_A_P,
     *,
-    base: str = "default",
+    base: str = "fast_attitude",
     control_period: float = 0.01,
     duration: float | None = None,
     progress: bool = False,
@@ -242,7 +242,7 @@ def observer_gain_sweep(
     rho_values: Sequence[tuple[float, float]] = SWEEP_RHO,
     scenarios: Sequence[str] = SWEEP_SCENARIOS,
     *,
-    base: str = "default",
+    base: str = "fast_attitude",
     control_period: float = 0.01,
     duration: float | None = None,
     seed: int = 0,

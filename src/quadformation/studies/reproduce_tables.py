@@ -159,7 +159,7 @@ def _first(rows: Sequence[Row], key: str, default: Any) -> Any:
 
 
 def _gain_sweep_note(rows: Sequence[Row]) -> list[str]:
-    base = _first(rows, "base", "default")
+    base = _first(rows, "base", "fast_attitude")
     return [
         f"Coupled plant, a_d = 2√a_p, every other gain from the {base!r} preset "
         "(position loop and position observer as printed; attitude observer ρ1, ρ2 as shown)."
@@ -167,7 +167,7 @@ def _gain_sweep_note(rows: Sequence[Row]) -> list[str]:
 
 
 def _observer_sweep_note(rows: Sequence[Row]) -> list[str]:
-    base, seed = _first(rows, "base", "default"), _first(rows, "seed", 0)
+    base, seed = _first(rows, "base", "fast_attitude"), _first(rows, "seed", 0)
     return [
         f"Coupled plant, every gain except ρ1, ρ2 from the {base!r} preset, seed {seed};"
         f" each scenario at its own duration. RMS over the final {_WINDOW:g} s; RMS obs err d':"
