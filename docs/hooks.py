@@ -649,6 +649,42 @@ def family_selection_table(path: Path | None = None) -> str:
     return "\n".join(out)
 
 
+# The reproduction's tables, each from its committed JSON (quadformation reproduce
+# writes <name>.json; docs/results/ holds them as reproduction_<name>.json).
+_REPRODUCTION_TABLES = (
+    "metrics",
+    "gain_sweep",
+    "observer_sweep",
+    "torque_reading",
+    "observer_conditions",
+    "observer_accuracy",
+)
+
+
+def reproduction_table(name: str) -> str:
+    """A table of ``quadformation reproduce`` as it prints it, from the committed run."""
+    from quadformation.studies import reproduce
+
+    formatter = {
+        "metrics": reproduce.format_table,
+        "gain_sweep": reproduce.format_gain_sweep,
+        "observer_sweep": reproduce.format_observer_sweep,
+        "torque_reading": reproduce.format_torque_reading,
+        "observer_conditions": reproduce.format_observer_conditions,
+        "observer_accuracy": reproduce.format_observer_accuracy,
+    }[name]
+    data = json.loads((BENCH_RESULTS / f"reproduction_{name}.json").read_text(encoding="utf-8"))
+    return formatter(data["rows"], data["meta"])
+
+
+def benchmark_table() -> str:
+    """The committed policy benchmark as ``quadformation benchmark`` prints it."""
+    from quadformation.studies.benchmark_report import markdown_table
+
+    rows = json.loads((BENCH_RESULTS / "policy_benchmark.json").read_text(encoding="utf-8"))
+    return markdown_table(rows)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -724,6 +760,13 @@ _LIVE = {
         BENCH_RESULTS / "family_fast_attitude.json"
     ),
     "<!-- live:family-selection -->": lambda: family_selection_table(),
+    "<!-- live:benchmark -->": benchmark_table,
+    **{
+        f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
+            lambda name=name: reproduction_table(name)
+        )
+        for name in _REPRODUCTION_TABLES
+    },
 }
 
 
