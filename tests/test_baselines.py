@@ -133,10 +133,15 @@ def test_error_policy_is_zero_and_odd_in_the_errors(tmp_path: Path) -> None:
     )
 
 
-# One quadrotor hovering with a true mass 30 % above nominal, on top of the expert
-# without its disturbance observer: the base policy sags, a constant upward
-# residual removes most of the error. PPO must find it.
-SAG = {
+# A bandit with a known optimum, through the project's residual pipeline: one
+# quadrotor hovering at its reference with a true mass 30 % above nominal, the
+# expert without its disturbance observer as the base, and one residual held
+# for the whole 0.5 s episode (hold = its 50 periods), so every learner step is
+# one episode and one decision. The residual that holds the drone up is the
+# mass error's share of gravity: u_z = 0.3·g, i.e. a normalised action of
+# 0.3·g / (scale · 40 m/s²) = 0.294.
+BANDIT_PERIODS = 50
+BANDIT = {
     "name": "sag",
     "n_agents": 1,
     "topology": {"kind": "chain"},
@@ -144,45 +149,45 @@ SAG = {
     "reference": {"kind": "hover"},
     "initial": {"positions": [[0.0, 0.0, 0.0]]},
     "vehicle": {"mass_error": 0.3},
-    "time": {"duration": 3.0},
+    "time": {"duration": BANDIT_PERIODS * 0.01},
 }
+BANDIT_SCALE = 0.25
 
 
-def _sag_env(n: int) -> ResidualVecEnv:
-    venv = qf.make_sb3_vec_env(SAG, num_envs=n, inner_loop="ideal")
-    return ResidualVecEnv(venv, scale=0.25, base="expert-no-observer")
+def _bandit_env(n: int) -> ResidualVecEnv:
+    venv = qf.make_sb3_vec_env(BANDIT, num_envs=n, inner_loop="ideal")
+    return ResidualVecEnv(venv, scale=BANDIT_SCALE, base="expert-no-observer", hold=BANDIT_PERIODS)
 
 
-def _sag_return(model: PPO) -> float:
-    env = _sag_env(4)
-    env.seed(1)
-    obs, total = env.reset(), 0.0
-    for _ in range(300):
-        act, _ = model.predict(obs, deterministic=True)
-        obs, rew, _, _ = env.step(act)
-        total += float(rew.mean())
-    return total
+def _bandit_optimum() -> float:
+    """The best constant vertical residual, by a scan of the env's own reward."""
+    env = _bandit_env(1)
+
+    def value(a_z: float) -> float:
+        env.reset()
+        _, rew, done, _ = env.step(np.array([[0.0, 0.0, a_z]], np.float32))
+        assert done[0]  # one decision per episode
+        return float(rew[0])
+
+    grid = np.round(np.arange(0.0, 0.6, 0.005), 4)
+    return float(grid[int(np.argmax([value(a) for a in grid]))])
 
 
-def test_residual_ppo_learns_to_remove_the_sag() -> None:
-    venv = VecMonitor(_sag_env(8))
-    model = PPO(
-        "MlpPolicy", venv, n_steps=100, batch_size=400, n_epochs=5, gamma=0.95, seed=0,
-        device="cpu", policy_kwargs={"log_std_init": -1.0},
-    )  # fmt: skip
-    before = _sag_return(model)
-    # Seed-dependent, and sensitive to rounding anywhere in the env. Measured
-    # 2026-12-15 (one torch thread, after the desired attitude of (26) moved to
-    # _vmath's atan2/asin): the error cost after training, as a fraction of the
-    # untrained one, at 120k/240k/360k/480k steps, was 0.41/0.56/0.34/0.51 for
-    # seed 0, 1.7/4.5/6.0/5.7 for seed 1 and 5.4/1.7/5.3/5.0 for seed 2. Before
-    # that change seed 0 read below 0.5 at 240k, which this test then asked for.
-    # So it pins one seed as a regression check of the residual pipeline (the
-    # trained residual must do better than the untrained one); it is not
-    # evidence that PPO learns this reliably: on seeds 1 and 2 it does not.
-    model.learn(240_000)
-    after = _sag_return(model)
-    assert after > before  # returns are negative: a lower error cost than untrained
+def test_ppo_finds_the_known_optimum_of_a_residual_bandit() -> None:
+    best = _bandit_optimum()
+    physics = 0.3 * 9.81 / (BANDIT_SCALE * qf.make_vec_core(BANDIT).actions.scale[0])
+    assert abs(best - physics) <= 0.005  # the scan finds the known optimum
+    for seed in (0, 1, 2):  # every seed, not one pinned seed that happens to learn
+        venv = _bandit_env(8)
+        model = PPO(
+            "MlpPolicy", venv, n_steps=32, batch_size=256, n_epochs=10, gamma=0.0,
+            learning_rate=3e-3, seed=seed, device="cpu",
+            policy_kwargs={"log_std_init": -1.0, "net_arch": [16]},
+        )  # fmt: skip
+        model.learn(8 * 32 * 40)  # 40 updates of 256 one-decision episodes
+        act, _ = model.predict(venv.reset(), deterministic=True)
+        assert np.all(np.abs(act[:, :2]) < 0.02), (seed, act)
+        assert np.all(np.abs(act[:, 2] - best) < 0.02), (seed, act, best)
 
 
 def test_shipped_weights_run_through_the_harness(tmp_path: Path) -> None:
