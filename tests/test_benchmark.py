@@ -385,3 +385,17 @@ def test_suite_hash_follows_the_suites_content(
     assert bm.suite_hash("heldout") != before
     with pytest.raises(ValueError, match="suite='all'"):
         bm.suite_hash("all")
+
+
+def test_min_separation_is_one_metric_for_the_rollout_and_the_benchmark() -> None:
+    from quadformation.task import metrics
+
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(700, 5, 3))
+    brute = min(
+        np.linalg.norm(p[t, i] - p[t, j]) for t in range(700) for i in range(5) for j in range(i)
+    )
+    assert metrics.min_separation(p) == pytest.approx(brute, rel=1e-14)
+    per_row = metrics.min_pair_distance(p, metrics.all_pairs(5))
+    assert per_row.min() == metrics.min_separation(p)  # the benchmark's streaming form
+    assert metrics.min_separation(p[:, :1]) == np.inf  # one agent: no pair

@@ -237,12 +237,6 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def _min_pair_distance(p: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """(B,) min over ``pairs`` (P, 2) of ‖p_i − p_j‖ for positions (B, n, 3)."""
-    d = p[:, pairs[:, 0]] - p[:, pairs[:, 1]]
-    return np.sqrt(np.einsum("bpk,bpk->bp", d, d).min(axis=1))
-
-
 @dataclass
 class EpisodeBatch:
     """Logs of one batch of episodes: errors over time (T+1, B), NaN after each end."""
@@ -268,7 +262,7 @@ def run_episodes(
     if n < 2:
         pairs = np.zeros((0, 2), dtype=np.int64)
     elif n <= PAIRWISE_MAX_AGENTS:
-        pairs = np.stack(np.triu_indices(n, 1), axis=1)
+        pairs = metrics.all_pairs(n)
     else:
         pairs = sc.topology.edges()
     ef = np.full((T + 1, B), np.nan)
@@ -285,7 +279,7 @@ def run_episodes(
     peak = np.full(B, -np.inf)
     min_sep = np.full(B, np.inf)
     if pairs.size:
-        min_sep = np.fmin(min_sep, _min_pair_distance(s.x[..., 0:3], pairs))
+        min_sep = np.fmin(min_sep, metrics.min_pair_distance(s.x[..., 0:3], pairs))
     reason = np.zeros(B, dtype=np.int64)
     for k in range(T):
         a = np.asarray(policy.act(obs.reshape(B * n, -1)), dtype=np.float32)
@@ -300,7 +294,7 @@ def run_episodes(
         ef[k + 1, m] = info["formation_error_measured"][m]  # uncapped: NaN stays NaN
         ec[k + 1, m] = info["centroid_error_measured"][m]
         if pairs.size:
-            min_sep[m] = np.fmin(min_sep[m], _min_pair_distance(s.x[m, :, 0:3], pairs))
+            min_sep[m] = np.fmin(min_sep[m], metrics.min_pair_distance(s.x[m, :, 0:3], pairs))
         steps[m] += 1
         ended = m & (term | trunc)
         reason[ended] = info["crash_code"][ended]

@@ -73,15 +73,30 @@ def rms(x: FloatArray, mask: np.ndarray | None = None) -> float:
     return float(np.sqrt(np.mean(sq))) if sq.size else float("nan")
 
 
+def all_pairs(n: int) -> np.ndarray:
+    """Every pair (i, j), i < j, of n agents, (n(n−1)/2, 2)."""
+    return np.stack(np.triu_indices(n, 1), axis=1).astype(np.int64).reshape(-1, 2)
+
+
+def min_pair_distance(positions: FloatArray, pairs: np.ndarray) -> FloatArray:
+    """Per row, the smallest ‖p_i − p_j‖ over ``pairs`` (P, 2), for positions (R, n, 3):
+    (R,) m (inf when there is no pair)."""
+    if len(pairs) == 0:
+        return np.full(positions.shape[0], np.inf)
+    d = positions[:, pairs[:, 0]] - positions[:, pairs[:, 1]]
+    return np.sqrt(np.einsum("rpk,rpk->rp", d, d).min(axis=1))
+
+
 def min_separation(positions: FloatArray) -> float:
-    """Smallest distance between any two agents over time, m. positions (T, n, 3)."""
-    n = positions.shape[1]
-    if n < 2:
-        return float("inf")
+    """Smallest distance between any two agents over time, m. positions (T, n, 3).
+
+    :func:`min_pair_distance` over every pair, a few hundred samples at a time
+    (about 32 MB of differences at most, whatever n and T)."""
+    pairs = all_pairs(positions.shape[1])
+    rows = max(1, 2**22 // max(1, 3 * len(pairs)))
     best = np.inf
-    for i in range(n - 1):  # O(T·n²) memory-light loop
-        d = np.linalg.norm(positions[:, i + 1 :] - positions[:, i : i + 1], axis=-1)
-        best = min(best, float(np.min(d)))
+    for t0 in range(0, positions.shape[0], rows):
+        best = min(best, float(min_pair_distance(positions[t0 : t0 + rows], pairs).min()))
     return best
 
 
