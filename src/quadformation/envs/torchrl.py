@@ -271,12 +271,12 @@ class FormationTorchRLEnv(EnvBase):
             "done": per_agent_t[0],
             "terminated": per_agent_t[1],
             "truncated": per_agent_t[2],
-            "info": TensorDict(
+            "info": _tensordict(
                 {
                     "crash_code": as_tensor(codes),
                     "formation_error": as_tensor(errors[0]),
                     "centroid_error": as_tensor(errors[1]),
-                    "saturated": as_tensor(np.array(last["saturated"], dtype=bool)),
+                    "saturated": as_tensor(np.asarray(last["saturated"], dtype=bool)),
                     **self._fault_tensors(),
                 },
                 batch_size=(B, n),
@@ -284,9 +284,9 @@ class FormationTorchRLEnv(EnvBase):
         }
         if rewards is not None:
             agents["reward"] = as_tensor(reward)
-        out = TensorDict(
+        out = _tensordict(
             {
-                GROUP: TensorDict(agents, batch_size=(B, n)),
+                GROUP: _tensordict(agents, batch_size=(B, n)),
                 "state": as_tensor(self.core.global_state()),
                 "done": flags_t[0],
                 "terminated": flags_t[1],
@@ -295,6 +295,14 @@ class FormationTorchRLEnv(EnvBase):
             batch_size=(B,),
         )
         return out if self._on_cpu else out.to(self.device)
+
+
+def _tensordict(source: dict[str, Any], batch_size: tuple[int, ...]) -> TensorDict:
+    """A TensorDict of tensors this module built with the right shapes: without the
+    per-entry shape checks of TensorDict's constructor (tensordict's own
+    ``_new_unsafe``, in 0.11 and 0.15 alike), which were a tenth of the env's own
+    work per step."""
+    return TensorDict._new_unsafe(source, batch_size=torch.Size(batch_size))
 
 
 @njit(cache=True)
