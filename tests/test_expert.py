@@ -105,3 +105,24 @@ def test_simulate_reports_progress() -> None:
     seen: list[int] = []
     qf.simulate("paper", duration=0.1, progress=seen.append)
     assert seen == list(range(1, 11))
+
+
+def test_normalised_weights_divide_each_agents_consensus_by_its_degree() -> None:
+    """On the first call (observers at zero), u_i − χ̈_d is the consensus and leader
+    sum; with normalised weights it is that sum over agent i's d_i + b_i. Paper's
+    chain 0 - 1 - 2 with the leader on 0: d + b = 2, 2, 1."""
+    from quadformation.control.expert import make_expert
+    from quadformation.envs.core import build_core
+
+    core = build_core("paper", 1)
+    obs = core.reset(seed=0)
+    chi_dd = core.scenario.reference(core.state.t)[2][0]
+    base = DEFAULT.replace(k_p=0.5, k_d=0.5)  # small gains: no command reaches the box
+    u = {}
+    for weights in ("graph", "normalised"):
+        act = make_expert(core, base.replace(consensus_weights=weights))(obs[0])
+        u[weights] = core.actions.to_physical(act[None])[0] - chi_dd
+    assert np.abs(u["graph"] + chi_dd).max() < 0.9 * core.actions.scale[0]  # nothing clipped
+    np.testing.assert_allclose(
+        u["normalised"], u["graph"] / np.array([[2.0], [2.0], [1.0]]), rtol=1e-5, atol=1e-6
+    )

@@ -346,8 +346,9 @@ def _pack(
             )
             ang = (phi_d, theta_d, psi_d)
             if mode == MODE_ACCEL:
-                # A new inner loop (flag 0): its differentiators start at Φ_d and
-                # its observers at the measured rates. Here, not in the substep
+                # A new inner loop (flag 0): its differentiators' z0 start at Φ_d
+                # and its observers' ω̂ at the measured rates (z1, z2 and d̂' keep
+                # what ctrl holds: zero after a reset). Here, not in the substep
                 # loop, where a per-row choice between two loads became a gather.
                 new = w[(_C + P.IL_READY) * BLOCK + r] == 0.0
                 for k in range(3):
