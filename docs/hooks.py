@@ -651,28 +651,21 @@ def family_selection_table(path: Path | None = None) -> str:
 
 # The reproduction's tables, each from its committed JSON (quadformation reproduce
 # writes <name>.json; docs/results/ holds them as reproduction_<name>.json).
-_REPRODUCTION_TABLES = (
-    "metrics",
-    "gain_sweep",
-    "observer_sweep",
-    "torque_reading",
-    "observer_conditions",
-    "observer_accuracy",
-)
+_REPRODUCTION_TABLES = {  # <name>: the reproduce formatter that prints it
+    "metrics": "format_table",
+    "gain_sweep": "format_gain_sweep",
+    "observer_sweep": "format_observer_sweep",
+    "torque_reading": "format_torque_reading",
+    "observer_conditions": "format_observer_conditions",
+    "observer_accuracy": "format_observer_accuracy",
+}
 
 
 def reproduction_table(name: str) -> str:
     """A table of ``quadformation reproduce`` as it prints it, from the committed run."""
     from quadformation.studies import reproduce
 
-    formatter = {
-        "metrics": reproduce.format_table,
-        "gain_sweep": reproduce.format_gain_sweep,
-        "observer_sweep": reproduce.format_observer_sweep,
-        "torque_reading": reproduce.format_torque_reading,
-        "observer_conditions": reproduce.format_observer_conditions,
-        "observer_accuracy": reproduce.format_observer_accuracy,
-    }[name]
+    formatter = getattr(reproduce, _REPRODUCTION_TABLES[name])
     data = json.loads((BENCH_RESULTS / f"reproduction_{name}.json").read_text(encoding="utf-8"))
     return formatter(data["rows"], data["meta"])
 
