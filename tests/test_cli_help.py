@@ -59,3 +59,11 @@ def test_plain_text_strips_rest() -> None:
     assert plain_text("The ``quadformation`` CLI, see :func:`~a.b.load` and `x`") == (
         "The quadformation CLI, see load and x"
     )
+
+
+def test_benchmark_help_names_every_suite(capsys: pytest.CaptureFixture[str]) -> None:
+    from quadformation.studies.benchmark import SUITES
+
+    out = " ".join(_help(["benchmark"], capsys).split())
+    for name in SUITES:
+        assert name in out, name

@@ -35,7 +35,8 @@ the laws (order, arguments, limits, stage times, packing), and
 themselves to the equations written out in numpy.
 
 Covered: every action mode; in acceleration mode the derivative sources none,
-Levant and linear, the attitude observer's compensation on and off; the tilt
+Levant and linear, the attitude observer's compensation on and off, (32)'s β1
+at 3/4 (square roots) and off it (the power); the tilt
 cone on and off; true mass, inertia, arm and moment factor off their nominal
 values; the actuator limits enforced (with commands past both the thrust and
 the torque limits) and not; attitude disturbances as angular accelerations and
@@ -234,7 +235,8 @@ def test_the_reference_laws_are_the_printed_equations() -> None:
 class Case:
     """One configuration of the inner loop: action mode, derivative source, limits
     enforced or not, tilt cone (deg, 0: none), attitude observer's compensation,
-    the attitude disturbance's unit, and (26)'s pitch formula."""
+    the attitude disturbance's unit, (26)'s pitch formula, and (32)'s β1 (3/4,
+    the presets', goes by square roots in the kernel; others by its power)."""
 
     mode: str
     derivative: str = "none"
@@ -243,6 +245,7 @@ class Case:
     observer: bool = True
     unit: str = "angular_acceleration"
     pitch: str = "atan2"
+    beta1: float = 0.75
 
     @property
     def name(self) -> str:
@@ -250,6 +253,7 @@ class Case:
         parts += ["limits" if self.enforce else "free", f"cone{self.tilt_deg:g}"]
         parts += ["" if self.observer else "no_observer", "" if self.unit[0] == "a" else "torque"]
         parts += ["" if self.pitch == "atan2" else self.pitch]
+        parts += ["" if self.beta1 == 0.75 else f"beta{self.beta1:g}"]
         return "-".join(p for p in parts if p)
 
 
@@ -263,6 +267,8 @@ CASES = [
     Case("acceleration", "levant", observer=False, unit="torque"),
     Case("acceleration", "linear"),
     Case("acceleration", "linear", enforce=True, observer=False),
+    Case("acceleration", "none", beta1=0.6),
+    Case("acceleration", "levant", enforce=True, beta1=0.6),
     Case("acceleration_ideal"),
     Case("acceleration_ideal", enforce=True, tilt_deg=0.0, unit="torque"),
     Case("acceleration_ideal", tilt_deg=0.0, pitch="arctan"),
@@ -270,6 +276,14 @@ CASES = [
     Case("thrust_torque", enforce=True, unit="torque"),
 ]
 assert {c.mode for c in CASES} == set(world.MODES)
+
+
+def test_the_cases_reach_every_copy_of_the_block_code() -> None:
+    for cases in (CASES, THREADED_CASES):
+        reached = {
+            world._variant(c.mode, _scenario(c).gains.attitude_array()) for c in cases
+        }
+        assert reached == set(world._VARIANTS)
 
 
 def _scenario(case: Case) -> Scenario:
@@ -328,6 +342,7 @@ def _scenario(case: Case) -> Scenario:
                 "attitude_observer": case.observer,
                 "psi_d": PSI_D,
                 "pitch_formula": case.pitch,
+                "beta1": case.beta1,
             },
         }
     )
@@ -691,10 +706,13 @@ def test_step_matches_the_per_agent_reference(case: Case, seed: int) -> None:
         assert (counts["beyond_torque"] > 0) == torques, counts
 
 
-# One case per copy of the block code (world._VARIANTS: "linear" shares "none"'s).
+# One case per copy of the block code (world._VARIANTS: "linear" shares "none"'s),
+# as test_the_cases_reach_every_copy_of_the_block_code checks.
 THREADED_CASES = [
     Case("acceleration", "none", enforce=True),
     Case("acceleration", "levant", enforce=True, tilt_deg=0.0),
+    Case("acceleration", "none", beta1=0.6),
+    Case("acceleration", "levant", beta1=0.6),
     Case("acceleration_ideal", unit="torque"),
     Case("thrust_torque", enforce=True),
 ]

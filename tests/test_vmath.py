@@ -154,6 +154,51 @@ def test_a_loop_over_pow_compiles_to_simd_without_library_calls() -> None:
 
 
 @njit(error_model="numpy")
+def _pow34(x, out):  # pragma: no cover - compiled
+    for i in range(x.shape[0]):
+        out[i] = vm.pow_three_quarters(x[i])
+
+
+def _run_pow34(x: np.ndarray) -> np.ndarray:
+    out = np.empty(x.size)
+    _pow34(np.ascontiguousarray(x, np.float64), out)
+    return out
+
+
+def test_three_quarters_power_is_within_2_ulps_over_the_whole_range() -> None:
+    rng = np.random.default_rng(2)
+    x = 10.0 ** rng.uniform(-323, 308, 200_000)
+    got, want = _run_pow34(x), x**0.75
+    assert np.all(want > np.finfo(float).tiny)  # every result is normal
+    ulps = _ulps(got, want)
+    assert ulps.max() <= 2.0
+    assert ulps.mean() < 0.6
+    # and it agrees with the general power to within their two error bounds
+    assert _ulps(got, _run_pow(x, np.full(x.size, 0.75))).max() <= 4.0
+
+
+def test_three_quarters_power_special_values_are_numpys() -> None:
+    x = np.array([0.0, np.inf, np.nan, 1.0, 16.0, 5e-324, 1e-310, 1.7e308])
+    with np.errstate(over="ignore", under="ignore"):
+        want = x**0.75
+    got = _run_pow34(x)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    exact = ~np.isnan(want) & ((want == 0) | np.isinf(want) | (x == 1.0) | (x == 16.0))
+    assert np.array_equal(got[exact], want[exact])  # 0, inf, 1 and 16^(3/4) = 8 exactly
+    rest = ~np.isnan(want) & ~exact
+    assert _ulps(got[rest], want[rest]).max() <= 2.0
+
+
+def test_a_loop_over_the_three_quarters_power_compiles_to_packed_square_roots() -> None:
+    _run_pow34(np.ones(8))
+    ir = _pow34.inspect_llvm(_pow34.signatures[0])
+    assert f"<{LANES} x double>" in ir
+    # the square-root instruction, packed (the scalar remainder loop may call libm's)
+    assert f"@llvm.sqrt.v{LANES}f64" in ir
+    assert "@pow" not in ir and "@llvm.pow" not in ir
+
+
+@njit(error_model="numpy")
 def _turn(x, d, out):  # pragma: no cover - compiled
     for i in range(x.shape[0]):
         out[0, i], out[1, i] = vm.turned(vm.sincos(x[i]), d[i])

@@ -284,7 +284,9 @@ def _describe(name: str) -> str:
     if name.startswith("_kernel_"):
         variant, threads = name[len("_kernel_") :].rsplit("_", 1)
         size = "threaded, for 64 envs or more" if threads == "parallel" else "one env"
-        return f"the physics step kernel ({variant.replace('_', ' ')} mode, {size})"
+        variant, other_beta = variant.removesuffix("_any_beta1"), variant.endswith("_any_beta1")
+        beta = ", a β1 other than 3/4" if other_beta else ""
+        return f"the physics step kernel ({variant.replace('_', ' ')} mode{beta}, {size})"
     return "the expert policy's kernel"
 
 

@@ -24,7 +24,8 @@ loop. Accuracy (``tests/test_vmath.py``, against numpy): within 3 ulps over
 10^-310 .. 10^300, within 2 ulps for the arguments the controllers meet; glibc's
 is within 1. Its last step, the product by 2^k, is one VSCALEFPD where numba
 compiles for AVX-512 (``_compile.TARGET_AVX512``) and two products of factors
-built from bits elsewhere: the same result bit for bit.
+built from bits elsewhere: the same result bit for bit. :func:`pow_three_quarters`
+is the exponent 3/4 (the paper's β1) by two square roots, at about half the cost.
 
 :func:`atan2` and :func:`asin` are for the per-period conversion of the
 virtual control into a desired attitude, (26), which runs once per agent and
@@ -300,6 +301,17 @@ def pow(x: float, a: float) -> float:
     q = a * rest
     y = p + q  # Fast2Sum: |p| >= |q| (|rest| <= ln2/2 + tiny, and p = 0 when e = 0)
     return _exp(y, ((p - y) + q) + err)
+
+
+@inlined
+def pow_three_quarters(x: float) -> float:
+    """``x**0.75`` for x >= 0 as √x·√√x: two correctly rounded square roots and a
+    product, within 2 ulps (``tests/test_vmath.py``), at about half the cost of
+    :func:`pow` (the square roots are single instructions, packed in a vectorised
+    loop). 3/4 is the paper's β1 of (32). √x·√√x, not √(x·√x): x·√x underflows
+    for x below about 1e-205 while x^{3/4} does not. 0 at 0, inf at inf, NaN at NaN."""
+    r = math.sqrt(x)
+    return r * math.sqrt(r)
 
 
 # π/4 as a double and the rest (rounded): the result of atan2 is m·π/4 ± atan(·).

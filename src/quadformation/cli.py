@@ -234,7 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"comma-separated policies, each one of {names} or a path to an SB3 model "
         "(.zip) (default: %(default)s)",
     )
-    b.add_argument("--scenarios", default="paper", help="suite (paper, stress, all) or a,b,c")
+    b.add_argument(
+        "--scenarios",
+        default="paper",
+        help="a suite (paper, stress, faults, heldout, validation, all) or scenarios a,b,c "
+        "(default: %(default)s)",
+    )
     b.add_argument(
         "--episodes", type=int, default=8, help="episodes per policy and scenario (default: 8)"
     )

@@ -51,6 +51,13 @@ def sig_half(x: float) -> float:
 
 
 @inlined
+def sig_three_quarters(x: float) -> float:
+    """sig^{3/4}(x) through square roots (``_vmath.pow_three_quarters``): the
+    paper's β1 of (32), at about half the cost of :func:`sig`."""
+    return _with_sign_of(x, vm.pow_three_quarters(abs(x)))
+
+
+@inlined
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     if x > 0.0:

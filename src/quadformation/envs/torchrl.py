@@ -36,11 +36,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from numba import njit
+from numba import prange
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .._compile import PARALLEL_BATCH, serial_and_threaded
 from ..codes import CRASH_REASONS
 from ..sim.world import team_errors
 from .core import FormationCore, build_core, reject_unknown_kwargs
@@ -256,7 +257,7 @@ class FormationTorchRLEnv(EnvBase):
         as_tensor = torch.from_numpy
         # Every per-agent copy of the env-level entries in one compiled pass (numpy's
         # repeat and casts, one array at a time, were most of the step's overhead).
-        flags, per_agent, codes, errors, reward = _per_agent_outputs(
+        flags, per_agent, codes, errors, reward = _PER_AGENT_OUTPUTS[B >= PARALLEL_BATCH](
             last["terminated"],
             last["truncated"],
             last["crash_code"],
@@ -305,7 +306,6 @@ def _tensordict(source: dict[str, Any], batch_size: tuple[int, ...]) -> TensorDi
     return TensorDict._new_unsafe(source, batch_size=torch.Size(batch_size))
 
 
-@njit(cache=True)
 def _per_agent_outputs(term, trunc, code, e_f, e_c, rewards, n):  # pragma: no cover
     """Fresh arrays of the env-level flags (3, B, 1) [done, terminated, truncated],
     their per-agent copies (3, B, n, 1), the crash codes (B, n), the errors
@@ -316,7 +316,7 @@ def _per_agent_outputs(term, trunc, code, e_f, e_c, rewards, n):  # pragma: no c
     codes = np.empty((nb, n), np.int64)
     errors = np.empty((2, nb, n), np.float32)
     reward = np.empty((nb, n, 1), np.float32)
-    for b in range(nb):
+    for b in prange(nb):
         t, u = term[b], trunc[b]
         flags[0, b, 0], flags[1, b, 0], flags[2, b, 0] = t or u, t, u
         f, c = np.float32(e_f[b]), np.float32(e_c[b])
@@ -326,6 +326,11 @@ def _per_agent_outputs(term, trunc, code, e_f, e_c, rewards, n):  # pragma: no c
             errors[0, b, i], errors[1, b, i] = f, c
             reward[b, i, 0] = np.float32(rewards[b, i])
     return flags, per_agent, codes, errors, reward
+
+
+# Serial and threaded builds, the threaded one for batches of PARALLEL_BATCH envs or
+# more (as the step kernel's).
+_PER_AGENT_OUTPUTS = serial_and_threaded(_per_agent_outputs)
 
 
 def make_torchrl_env(

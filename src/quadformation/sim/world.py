@@ -441,23 +441,33 @@ def _attitude_errors(BLOCK, w, deriv, lip, omega, h):
 
 
 @njit(cache=True, inline="always")
-def _powers(BLOCK, w, beta1, beta2):
+def _powers(BLOCK, w, beta1, beta2, three_quarters):
     """(32)'s powers, in place of their arguments: sig^β1 of the angle errors and
     sig^β2 of the rate errors.
 
-    One flat loop of 6·BLOCK values, apart from the row loop: there, the six
+    Flat loops of 3·BLOCK values, apart from the row loop: there, the six
     powers in flight at once (two per axis) competed for the vector registers
     with the rest of the row's state (moves to memory and back). Taken out, they
     left the row loop with about half its instructions, and a step ran a few per
-    cent faster (docs/performance.md); the results are the same bit for bit."""
-    for j in range(6 * BLOCK):
-        w[_SIG * BLOCK + j] = laws.sig(w[_SIG * BLOCK + j], beta1 if j < 3 * BLOCK else beta2)
+    cent faster (docs/performance.md). β1 = 3/4 (the paper's, and every preset's)
+    goes by square roots (``laws.sig_three_quarters``, within 2 ulps as
+    ``_vmath.pow`` is), which made the step 14 % faster on AVX2 targets and a
+    few per cent on AVX-512; any other β1 by ``laws.sig``, in a copy of the block
+    code of its own (``_BETA1_THREE_QUARTERS``, see ``_VARIANTS``)."""
+    if three_quarters:  # a compile-time constant of the copy: one of the loops is compiled
+        for j in range(3 * BLOCK):
+            w[_SIG * BLOCK + j] = laws.sig_three_quarters(w[_SIG * BLOCK + j])
+    else:
+        for j in range(3 * BLOCK):
+            w[_SIG * BLOCK + j] = laws.sig(w[_SIG * BLOCK + j], beta1)
+    for j in range(3 * BLOCK, 6 * BLOCK):
+        w[_SIG * BLOCK + j] = laws.sig(w[_SIG * BLOCK + j], beta2)
 
 
 @njit(cache=True, inline="always")
 def _advance_block(
-    BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip, omega,
-    use_obs, enforce, tau_max,
+    BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, three_quarters, rho1, rho2, deriv,
+    lip, omega, use_obs, enforce, tau_max,
 ):  # fmt: skip
     """One substep of every row of a block: inner loop, limits, observer, plant.
 
@@ -472,7 +482,7 @@ def _advance_block(
     """
     if mode == MODE_ACCEL:
         _attitude_errors(BLOCK, w, deriv, lip, omega, h)
-        _powers(BLOCK, w, beta1, beta2)
+        _powers(BLOCK, w, beta1, beta2, three_quarters)
     far = 0  # rows whose RK4 stages turn by more than _vmath.SMALL_TURN (an integer sum:
     # a float one would have to keep its order, and keep the loop scalar)
     for r in range(BLOCK):  # the torques, limits and observers
@@ -667,11 +677,12 @@ def _unpack(
         saturated[b, i] = w[_SAT * BLOCK + r] > 0.0
 
 
-# The action mode of this copy of _step_blocks, and whether it runs Levant's
-# differentiator: compile-time constants, replaced in each copy's globals (see
-# _BLOCKS).
+# The action mode of this copy of _step_blocks, whether it runs Levant's
+# differentiator, and whether (32)'s β1 is 3/4 (its power by square roots):
+# compile-time constants, replaced in each copy's globals (see _BLOCKS).
 _MODE = MODE_ACCEL
 _LEVANT = False
+_BETA1_THREE_QUARTERS = True
 
 
 def _step_blocks(
@@ -718,13 +729,13 @@ def _step_blocks(
             # In w, so the block loop touches one array at constant offsets (no
             # runtime alias checks in the way of SIMD).
             _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at)
-            # The mode and Levant or not are fixed at compile time: LLVM vectorises
-            # a loop by computing both sides of its branches, so a runtime choice
-            # paid for every mode's work, and for Levant's three powers, on every
-            # row.
+            # The mode, Levant or not and β1 = 3/4 or not are fixed at compile time:
+            # LLVM vectorises a loop by computing both sides of its branches, so a
+            # runtime choice paid for every mode's work, and for Levant's three
+            # powers, on every row.
             _advance_block(
-                BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, rho1, rho2, deriv, lip,
-                omega, use_obs, enforce, tau_max,
+                BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2,
+                _BETA1_THREE_QUARTERS, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max,
             )  # fmt: skip
         _unpack(
             BLOCK, w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att,
@@ -756,17 +767,23 @@ def _kernel(
 # reports it) instead of raising, which also keeps the block loop free of
 # exception branches so it can vectorise.
 # One copy of the block code per variant (per action mode, and in acceleration
-# mode with and without Levant's differentiator, the only mode that runs one) and
+# mode with and without Levant's differentiator, the only mode that runs one, and
+# for β1 = 3/4 or another) and
 # block size (BLOCK for the serial kernel, THREADED_BLOCK for the threaded one);
 # one kernel per variant and threading. numba compiles each on its first call,
 # about 10 s for a block copy, so a process compiles the row loops it uses: with
 # the defaults (acceleration, derivative source "none"), one for batches below
 # PARALLEL_BATCH envs and one for larger batches.
+# In acceleration mode, with and without Levant, one copy more for a β1 other than
+# 3/4 (the presets'), whose power of (32) is _vmath's and not square roots: each
+# copy compiles only its own loop, so the default env's first step compiles one.
 _VARIANTS = {
-    "acceleration": (MODE_ACCEL, False),
-    "acceleration_levant": (MODE_ACCEL, True),
-    "acceleration_ideal": (MODE_ACCEL_IDEAL, False),
-    "thrust_torque": (MODE_THRUST_TORQUE, False),
+    "acceleration": (MODE_ACCEL, False, True),
+    "acceleration_levant": (MODE_ACCEL, True, True),
+    "acceleration_any_beta1": (MODE_ACCEL, False, False),
+    "acceleration_levant_any_beta1": (MODE_ACCEL, True, False),
+    "acceleration_ideal": (MODE_ACCEL_IDEAL, False, True),
+    "thrust_torque": (MODE_THRUST_TORQUE, False, True),
 }
 _BLOCKS = {
     (variant, threaded): njit(cache=True, error_model="numpy", fastmath={"contract"})(
@@ -775,10 +792,11 @@ _BLOCKS = {
             f"_step_blocks_{variant}_{size}",
             _MODE=mode,
             _LEVANT=levant,
+            _BETA1_THREE_QUARTERS=three_quarters,
             BLOCK=size,
         )
     )
-    for variant, (mode, levant) in _VARIANTS.items()
+    for variant, (mode, levant, three_quarters) in _VARIANTS.items()
     for threaded, size in ((False, BLOCK), (True, THREADED_BLOCK))
 }
 _KERNELS = {
@@ -805,9 +823,10 @@ def _variant(mode: str, gains: FloatArray) -> str:
             f"gains[{P.AG_DERIVATIVE}] (derivative source code) is {code!r}; expected one of "
             f"{sorted(laws.DERIVATIVE_SOURCES.values())} ({laws.DERIVATIVE_SOURCES})"
         )
-    if mode == "acceleration" and code == laws.DERIV_LEVANT:
-        return "acceleration_levant"
-    return mode
+    if mode != "acceleration":
+        return mode  # no power of (32) in the other modes
+    variant = "acceleration_levant" if code == laws.DERIV_LEVANT else "acceleration"
+    return variant if float(gains[P.AG_BETA1]) == 0.75 else variant + "_any_beta1"
 
 
 def step_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
@@ -972,7 +991,14 @@ def _errors_and_crash(
                 if not math.isfinite(x[b, i, k]):
                     fin = False
             # tilt = acos(cφ·cθ) > limit  ⟺  cφ·cθ < cos(limit) (acos decreases): no acos.
-            ct = math.cos(x[b, i, 6]) * math.cos(x[b, i, 7])
+            # And cφ·cθ >= cos(|φ| + |θ|) while |φ| + |θ| <= π, so an agent whose
+            # |φ| + |θ| is below the limit (less 1e-9 rad, for the cosines' rounding)
+            # cannot trip it: no cosine for it (two library calls per agent were most
+            # of this pass's time). The decisions are the same as with them.
+            tilt_sum = abs(x[b, i, 6]) + abs(x[b, i, 7])
+            ct = 1.0
+            if not tilt_sum < tilt_limit - 1e-9:
+                ct = math.cos(x[b, i, 6]) * math.cos(x[b, i, 7])
             dd = 0.0
             for k in range(3):
                 dk = x[b, i, k] - pd[b, k]

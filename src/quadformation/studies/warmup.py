@@ -36,12 +36,16 @@ def workloads() -> list[tuple[str, dict[str, Any]]]:
                     "controller": {"derivative": source},
                 }
                 out.append((label, kwargs))
+                if sources and source != "linear":  # linear shares none's copies
+                    # (32)'s β1 other than the presets' 3/4: a copy of its own
+                    other = {**kwargs, "controller": {"derivative": source, "beta1": 0.6}}
+                    out.append((label + "/beta1=0.6", other))
     return out
 
 
 def _exercise(num_envs: int, kwargs: dict[str, Any]) -> None:
-    """Reset, step and observe a batch, and run the expert on it: every kernel that an
-    env of these settings and this batch size calls."""
+    """Reset, step and observe a batch, read its global state, and run the expert on
+    it: every kernel that an env of these settings and this batch size calls."""
     from ..policies import ExpertPolicy
 
     core = build_core("paper", num_envs, **kwargs)
@@ -50,6 +54,7 @@ def _exercise(num_envs: int, kwargs: dict[str, Any]) -> None:
     rows = obs.reshape(num_envs * core.n_agents, -1)
     actions = expert.act(rows).reshape(num_envs, core.n_agents, -1)
     core.step(actions)
+    core.global_state()
 
 
 def compile_all(report: Callable[[str], None] | None = None) -> float:

@@ -14,8 +14,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
+from .._compile import PARALLEL_BATCH, serial_and_threaded
 from .._types import Float32Array, FloatArray
 from ..scenario import Scenario
 from ..sim import world
@@ -378,11 +379,10 @@ class FormationCore:
         else:
             pd, vd, _ = self.scenario.reference(s.t)
         out = np.empty((self.batch, s.x.shape[1] * s.x.shape[2] + 6), np.float32)
-        _global_state(s.x, pd, vd, out)
+        _GLOBAL_STATE[self.batch >= PARALLEL_BATCH](s.x, pd, vd, out)
         return out
 
 
-@njit(cache=True)
 def _global_state(x, pd, vd, out):  # pragma: no cover - compiled
     """``out[b]`` = env b's agents' states, then pd[b], vd[b], each cast to float32 and
     0 where the float32 value is not finite (NaN, inf, or past float32's range)."""
@@ -390,7 +390,7 @@ def _global_state(x, pd, vd, out):  # pragma: no cover - compiled
     flat = x.reshape(nb, -1)  # a view: x is C-contiguous
     cols = flat.shape[1]
     inf = np.float32(np.inf)
-    for b in range(nb):
+    for b in prange(nb):
         for j in range(cols):  # one flat loop, so that LLVM packs it
             f = np.float32(flat[b, j])
             out[b, j] = f if abs(f) < inf else np.float32(0.0)  # NaN compares False
@@ -398,6 +398,11 @@ def _global_state(x, pd, vd, out):  # pragma: no cover - compiled
             f, g = np.float32(pd[b, k]), np.float32(vd[b, k])
             out[b, cols + k] = f if abs(f) < inf else np.float32(0.0)
             out[b, cols + 3 + k] = g if abs(g) < inf else np.float32(0.0)
+
+
+# Serial and threaded builds, the threaded one for batches of PARALLEL_BATCH envs or
+# more (as the step kernel's).
+_GLOBAL_STATE = serial_and_threaded(_global_state)
 
 
 def _finite_copy(a: FloatArray) -> FloatArray:
