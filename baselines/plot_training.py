@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=90)
-    for name in ("residual_ppo", "ppo_scratch"):
+    for name in ("residual_ppo", "residual_ppo_seed1", "residual_ppo_seed2", "ppo_scratch"):
         log = HERE / "weights" / name / "progress.csv"
         if not log.is_file():
             print(f"missing {log}", file=sys.stderr)

@@ -9,9 +9,12 @@ agents as rows). From scratch (``--scratch``): action = π(o), every period.
         --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo
 
-The defaults are the shipped residual's: the 'error' actor of
-``quadformation.policies.learn`` (zero at the formation), each residual held for 10
-control periods, scale 1.0 of the action box. docs/benchmark.md tells why.
+The defaults are the shipped residual's (``--seed 0``; the shipped seeds 1 and 2
+differ only in ``--seed``): the 'error' actor of ``quadformation.policies.learn``
+(zero at the formation), each residual held for 10 control periods, scale 0.75 of
+the action box, faded out below 0.5 m of observed position error
+(``--gate-radius``), on the training scenario's expert (the ``default`` preset).
+docs/benchmark.md tells why.
 
 Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
 and a training log (progress.csv; TensorBoard with --tensorboard). Uses only the
@@ -51,11 +54,19 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--num-envs", type=int, default=64, help="envs per batch (rows = envs × agents)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scale", type=float, default=1.0, help="residual scale (fraction of the box)")
+    p.add_argument("--scale", type=float, default=0.75, help="residual scale (fraction of the box)")
     p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
     p.add_argument("--penalty", type=float, default=1.0, help="reward cost of ‖residual‖²")
     p.add_argument(
         "--hold", type=int, default=10, help="control periods each residual is held (--scratch: 1)"
+    )
+    p.add_argument(
+        "--gate-radius",
+        type=float,
+        default=0.5,
+        help="the residual's dead-zone radius, m (quadformation.policies.error_gate):\n"
+        "the residual fades out below this observed position error (default: 0.5;\n"
+        "0 for no gate)",
     )
     p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
     p.add_argument("--n-steps", type=int, default=128)
@@ -68,6 +79,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--log-std-init", type=float, default=-1.0)
     p.add_argument("--target-kl", type=float, default=0.02)
     p.add_argument("--reward-mode", default="team", choices=["team", "local"])
+    p.add_argument(
+        "--centroid-weight",
+        type=float,
+        default=1.0,
+        help="weight of the centroid error in the training reward (the env's centroid_weight)",
+    )
     p.add_argument("--sde", action="store_true", help="state-dependent exploration (gSDE)")
     p.add_argument(
         "--raw-obs",
@@ -116,13 +133,20 @@ def main(argv: list[str] | None = None) -> int:
     steps = round(args.episode_seconds / qf.load_scenario(args.scenario).time.control_period)
     lengths = np.random.default_rng(args.seed).integers(steps // 2, steps + 1, args.num_envs)
     venv = qf.make_sb3_vec_env(
-        args.scenario, num_envs=args.num_envs, max_cycles=lengths, reward_mode=args.reward_mode
+        args.scenario,
+        num_envs=args.num_envs,
+        max_cycles=lengths,
+        reward_mode=args.reward_mode,
+        centroid_weight=args.centroid_weight,
     )
     venv.seed(args.seed)
     env = (
         venv
         if args.scratch
-        else ResidualVecEnv(venv, scale=args.scale, penalty=args.penalty, hold=args.hold)
+        else ResidualVecEnv(
+            venv, scale=args.scale, penalty=args.penalty, hold=args.hold,
+            gate_radius=args.gate_radius or None,
+        )  # fmt: skip
     )
     # Returns are normalised for the critic (training-time only). An MlpPolicy's
     # observations are standardised with running statistics unless --raw-obs
@@ -169,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "kind": "policy" if args.scratch else "residual",
         "scale": None if args.scratch else args.scale,
         "hold": 1 if args.scratch else args.hold,
+        "gate_radius": None if args.scratch else (args.gate_radius or None),
         # The expert the residual was trained on: the benchmark rebuilds that base.
         "base_gains": None if args.scratch else _preset_of(qf.load_scenario(args.scenario).gains),
         "scenario": args.scenario,
@@ -179,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         "hyperparameters": {
             k: getattr(args, k)
             for k in ("num_envs", "n_steps", "batch_size", "epochs", "lr", "gamma",
-                      "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode", "sde",
+                      "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode",
+                      "centroid_weight", "sde",
                       "penalty", "raw_obs", "policy")
         },
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
@@ -197,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         }
     if args.scratch:  # residual-only settings do not apply
         del meta["scale"]
+        del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     print(f"saved {out} after {wall:.0f} s")

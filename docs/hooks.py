@@ -678,6 +678,16 @@ def benchmark_table() -> str:
     return markdown_table(rows)
 
 
+def benchmark_results_table(name: str, seeds: bool = False) -> str:
+    """A committed run of ``quadformation benchmark`` (``docs/results/<name>.json``) as
+    it prints it, or with ``seeds`` its learned rows across their training seeds."""
+    from quadformation.policies.sb3 import SEED_GROUPS
+    from quadformation.studies.benchmark_report import markdown_table, seed_table
+
+    rows = json.loads((BENCH_RESULTS / f"{name}.json").read_text(encoding="utf-8"))
+    return seed_table(rows, SEED_GROUPS) if seeds else markdown_table(rows)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -754,6 +764,10 @@ _LIVE = {
     ),
     "<!-- live:family-selection -->": lambda: family_selection_table(),
     "<!-- live:benchmark -->": benchmark_table,
+    "<!-- live:benchmark-seeds -->": lambda: benchmark_results_table("policy_benchmark", True),
+    "<!-- live:heldout -->": lambda: benchmark_results_table("heldout"),
+    "<!-- live:heldout-seeds -->": lambda: benchmark_results_table("heldout", True),
+    "<!-- live:residual-selection -->": lambda: benchmark_results_table("residual_selection"),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
             lambda name=name: reproduction_table(name)

@@ -94,6 +94,66 @@ def test_residual_rejects_bad_scale_and_nan() -> None:
         res.step(np.full((3, 3), np.nan, np.float32))
 
 
+def test_the_gate_is_the_observed_position_error_squared_over_the_radius() -> None:
+    """error_gate reads the leader error and the heard neighbours' position errors
+    (not their velocities, not a padded slot) and caps at 1."""
+    from quadformation import _obs_layout as L
+    from quadformation.policies import error_gate
+
+    core = qf.make_vec_core("hexagon_ring", num_envs=1)  # a ring: two neighbours each
+    lay = core.layout
+    obs = np.zeros((3, lay.size), np.float32)
+    lead = lay.parts()["leader_error"]
+    slot0 = lay.neighbours + L.SLOT_POSITION
+    obs[0, lead] = [0.03, 0.0, 0.04]  # 5 cm from the leader's slot
+    obs[1, lay.neighbours + L.SLOT_MASK] = 1.0
+    obs[1, slot0 : slot0 + 3] = [0.0, 0.06, 0.0]  # 6 cm from a heard neighbour
+    obs[1, lay.neighbours + L.SLOT_VELOCITY] = 5.0  # velocities do not count
+    obs[2, slot0 : slot0 + 3] = [1.0, 1.0, 1.0]  # a padded slot (mask 0) does not count
+    np.testing.assert_allclose(error_gate(obs, lay, 0.1), [0.25, 0.36, 0.0], rtol=1e-6)
+    np.testing.assert_array_equal(error_gate(obs, lay, 0.01), [1.0, 1.0, 0.0])
+
+
+def test_a_gated_residual_fades_out_at_the_formation_and_acts_in_full_far_from_it() -> None:
+    kw = {"time": {"duration": 1.0}}
+    res = ResidualVecEnv(qf.make_sb3_vec_env("paper", num_envs=1, **kw), scale=0.2, gate_radius=0.5)
+    ref = qf.make_sb3_vec_env("paper", num_envs=1, **kw)
+    res.seed(1)
+    ref.seed(1)
+    obs_r, obs_e = res.reset(), ref.reset()
+    expert = qf.ExpertPolicy(ref)
+    pi = np.full((3, 3), 0.5, np.float32)
+    gates = []
+    for _ in range(20):
+        gate = qf.policies.error_gate(obs_e, ref.core.layout, 0.5)
+        gates.append(gate)
+        obs_r, *_ = res.step(pi)
+        obs_e, *_ = ref.step(np.clip(expert.act(obs_e) + 0.2 * gate[:, None] * pi, -1, 1))
+        np.testing.assert_array_equal(obs_r, obs_e)
+    assert np.all(np.concatenate(gates) == 1.0)  # the paper's start is metres away
+    # At the formation, on the reference, the gate closes: the expert flies alone.
+    from quadformation.policies import combine_residual
+
+    zero_error = np.zeros_like(obs_e)
+    gate = qf.policies.error_gate(zero_error, ref.core.layout, 0.5)
+    assert np.all(gate == 0.0)
+    base = np.full((3, 3), 0.1, np.float32)
+    np.testing.assert_array_equal(combine_residual(base, pi, 0.2, gate), base)
+
+
+def test_gate_radius_is_checked_where_it_is_given(tmp_path: Path) -> None:
+    from quadformation.policies.sb3 import read_model_metadata
+
+    venv = qf.make_sb3_vec_env("paper", num_envs=1)
+    for bad in (0.0, -1.0, float("nan"), "0.5", True):
+        with pytest.raises(ValueError, match=r"gate_radius=.*expected None \(no gate\)"):
+            ResidualVecEnv(venv, gate_radius=bad)
+    meta = tmp_path / "m.json"
+    meta.write_text(json.dumps({"kind": "residual", "scale": 1.0, "gate_radius": -0.2}))
+    with pytest.raises(ValueError, match=r"m.json.*gate_radius=-0.2"):
+        read_model_metadata(tmp_path / "m.zip")
+
+
 def test_error_policy_is_zero_and_odd_in_the_errors(tmp_path: Path) -> None:
     from quadformation.policies.learn import ErrorResidualPolicy, error_indices, policy_kwargs_for
 

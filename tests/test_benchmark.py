@@ -112,6 +112,26 @@ def test_deterministic(small: tuple[list[dict], Path], tmp_path: Path) -> None:
 
 
 # -- errors ----------------------------------------------------------------------------------
+def test_seed_table_averages_each_group_over_its_members(
+    small: tuple[list[dict], Path],
+) -> None:
+    """Two "seeds" (expert and hover here): the group's cell is the mean of their
+    means with the lower and the higher one beside it; crash counts add up."""
+    from quadformation.studies.benchmark_report import seed_table
+
+    rows, _ = small
+    table = seed_table(rows, {"pair": ["expert", "hover"], "absent": ["expert", "nope"]})
+    assert "absent" not in table  # a group with a member that did not run is left out
+    lines = [ln for ln in table.splitlines() if ln.startswith("| paper | pair (2)")]
+    assert len(lines) == 1
+    a, b = by(rows, "expert", "paper"), by(rows, "hover", "paper")
+    m = [a["formation_error_rms"]["mean"], b["formation_error_rms"]["mean"]]
+    want = f"{np.mean(m):.3g} [{min(m):.3g}, {max(m):.3g}]"
+    assert lines[0].split(" | ")[2] == want
+    bad = round(a["diverged"]["mean"] * EPISODES) + round(b["diverged"]["mean"] * EPISODES)
+    assert lines[0].rstrip(" |").endswith(f"{bad}/{2 * EPISODES}")
+
+
 def test_unknown_policy_names_it_and_the_allowed_ones() -> None:
     with pytest.raises(ValueError, match=r"policy='expertt'.*'expert'.*'linear-consensus'"):
         run(None, policies=["expert", "expertt"], scenarios="paper")

@@ -121,11 +121,27 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
     assert f"`fast_attitude` solves {old['solved_fraction'] * 100:.0f} %" in readme
     bench = json.loads((RESULTS / "policy_benchmark.json").read_text("utf-8"))
     (expert,) = [r for r in bench if (r["policy"], r["scenario"]) == ("expert", "paper")]
-    (residual,) = [r for r in bench if (r["policy"], r["scenario"]) == ("residual-ppo", "paper")]
     assert f"its T*5cm is {expert['convergence_time']['mean']:.2f} s" in readme
+    # The residual's gains over the expert, per training seed, as a range.
+    from quadformation.policies.sb3 import SEED_GROUPS
+    from quadformation.studies.benchmark import SUITES
+
+    def rms(policy: str, scenario: str) -> float:
+        (r,) = [r for r in bench if (r["policy"], r["scenario"]) == (policy, scenario)]
+        return r["formation_error_rms"]["mean"]
+
+    def gains(scenarios: list[str]) -> str:
+        base = sum(rms("expert", s) for s in scenarios)
+        pct = [
+            round(100 * (1 - sum(rms(m, s) for s in scenarios) / base))
+            for m in SEED_GROUPS["residual-ppo"]
+        ]
+        return f"{min(pct)}-{max(pct)} %"
+
+    text = " ".join(readme.split())
     assert (
-        f"(T* {residual['convergence_time']['mean']:.2f} s against "
-        f"{expert['convergence_time']['mean']:.2f} s)" in readme
+        f"{gains(SUITES['stress'])} lower mean RMS formation error than `default` on the "
+        f"stress suite and {gains(['paper'])} on `paper`" in text
     )
     cold = {
         p.stem: json.loads(p.read_text("utf-8"))["cold_start"]["first_step_s"]

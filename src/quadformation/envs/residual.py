@@ -17,6 +17,12 @@ docs/benchmark.md). If a row's episode ends inside the hold, the learner sees
 remaining periods of the hold are already the new episode (their reward is
 not counted), so the next observation is that of the new episode.
 
+``gate_radius`` (m, default None: no gate) fades the residual out near the
+formation: it is multiplied by ``policies.error_gate`` of the current
+observation, ``min(1, (e/gate_radius)²)`` with e the agent's observed position
+error, at every env step (inside a hold too). In steady state the expert then
+flies alone, and the residual cannot feed the sensors' noise back into the team.
+
 ``penalty`` (default 0) subtracts ``penalty · ‖π(o)‖²`` from each env step's
 reward: a training-time regulariser that keeps the residual at zero wherever it
 does not pay for itself (the steady state, where the expert is already accurate).
@@ -29,7 +35,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..policies import combine_residual, make_policy
+from ..policies import combine_residual, error_gate, make_policy
+from ..policies.analytic import _core, check_gate_radius
 from ..task.actions import as_real_array
 
 
@@ -43,7 +50,9 @@ class ResidualVecEnv(VecEnvWrapper):
         base: str = "expert",
         penalty: float = 0.0,
         hold: int = 1,
+        gate_radius: float | None = None,
     ) -> None:
+        self.gate_radius = check_gate_radius(gate_radius, "residual gate_radius")
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
         if not (np.isfinite(penalty) and penalty >= 0):
@@ -90,7 +99,11 @@ class ResidualVecEnv(VecEnvWrapper):
         self._residual = residual
 
     def _env_step(self, residual: np.ndarray) -> tuple[Any, ...]:
-        self.venv.step_async(combine_residual(self.expert_action(), residual, self.scale))
+        assert self._obs is not None
+        gate = None
+        if self.gate_radius is not None:
+            gate = error_gate(self._obs, _core(self.venv).layout, self.gate_radius)
+        self.venv.step_async(combine_residual(self.expert_action(), residual, self.scale, gate))
         obs, rew, dones, infos = self.venv.step_wait()
         if self.penalty:
             rew = rew - self.penalty * np.einsum("ra,ra->r", residual, residual)

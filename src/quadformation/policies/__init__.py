@@ -10,7 +10,14 @@
 
 from __future__ import annotations
 
-from .analytic import POLICIES, ExpertPolicy, HoverPolicy, combine_residual, make_analytic
+from .analytic import (
+    POLICIES,
+    ExpertPolicy,
+    HoverPolicy,
+    combine_residual,
+    error_gate,
+    make_analytic,
+)
 from .base import BatchPolicy, CallablePolicy
 from .registry import make_policy, policy_names, resolve_policy
 from .sb3 import LEARNED_POLICIES, SB3Policy, read_model_metadata, weights_path
@@ -24,6 +31,7 @@ __all__ = [
     "HoverPolicy",
     "SB3Policy",
     "combine_residual",
+    "error_gate",
     "make_analytic",
     "make_policy",
     "policy_names",

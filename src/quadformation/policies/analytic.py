@@ -114,13 +114,53 @@ class HoverPolicy:
         return {a: self._action.copy() for a in observations}
 
 
-def combine_residual(expert_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
-    """The residual rule: ``clip(expert + scale·residual, −1, 1)`` (float32).
+def combine_residual(
+    expert_action: np.ndarray,
+    residual: np.ndarray,
+    scale: float,
+    gate: np.ndarray | None = None,
+) -> np.ndarray:
+    """The residual rule: ``clip(expert + scale·gate·residual, −1, 1)`` (float32).
 
+    ``gate`` (R,): each row's factor in [0, 1] (:func:`error_gate`); None is 1.
     The clip keeps the sum inside the action box; it is the one deliberate
     clipping of actions in the project (residual RL, ``envs.residual``).
     """
+    if gate is not None:
+        residual = residual * gate[:, None]
     return np.clip(expert_action + scale * residual, -1.0, 1.0).astype(np.float32)
+
+
+def check_gate_radius(radius: Any, where: str) -> float | None:
+    """A residual's gate radius (m): None (no gate) or a finite number > 0."""
+    if radius is None:
+        return None
+    bad = isinstance(radius, bool) or not isinstance(radius, int | float | np.floating)
+    if bad or not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"{where}={radius!r}: expected None (no gate) or a number of metres > 0")
+    return float(radius)
+
+
+def error_gate(obs: np.ndarray, layout: Any, radius: float) -> np.ndarray:
+    """A residual's dead-zone: ``min(1, (e/radius)²)`` per observation row (R,) float32.
+
+    ``e`` is the agent's observed position error, m: √(‖leader error‖² + Σ over the
+    neighbour slots it hears of ‖relative position error‖²), the errors (13)-(14)
+    the expert itself acts on (0 where the team flies the formation on the
+    reference). At e >= radius the residual acts in full; below it, it fades out
+    quadratically, so that in steady state, where the observed errors are the
+    sensors' noise and the disturbances' ripple, the expert flies alone.
+    """
+    from .. import _obs_layout as L
+
+    obs = np.asarray(obs, dtype=np.float64)
+    lead = obs[:, layout.parts()["leader_error"]]
+    K = layout.max_in_degree
+    slots = obs[:, layout.neighbours : layout.neighbours + L.SLOT * K].reshape(len(obs), K, L.SLOT)
+    heard = slots[..., L.SLOT_MASK : L.SLOT_MASK + 1] > 0
+    pos = np.where(heard, slots[..., L.SLOT_POSITION : L.SLOT_POSITION + 3], 0.0)
+    e2 = np.einsum("ri,ri->r", lead, lead) + np.einsum("rki,rki->r", pos, pos)
+    return np.minimum(1.0, e2 / (radius * radius)).astype(np.float32)
 
 
 def make_analytic(name: str, env: Any) -> Any:

@@ -16,10 +16,17 @@ import numpy as np
 
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
-from .analytic import ExpertPolicy, combine_residual
+from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
-LEARNED_POLICIES = {"residual-ppo": "residual_ppo.zip", "ppo": "ppo_scratch.zip"}
+LEARNED_POLICIES = {
+    "residual-ppo": "residual_ppo.zip",  # training seed 0
+    "residual-ppo-seed1": "residual_ppo_seed1.zip",
+    "residual-ppo-seed2": "residual_ppo_seed2.zip",
+    "ppo": "ppo_scratch.zip",
+}
+#: The learned rows trained on several seeds: row name -> its models, one per seed.
+SEED_GROUPS = {"residual-ppo": ("residual-ppo", "residual-ppo-seed1", "residual-ppo-seed2")}
 TRAINING_COMMAND = "python baselines/train_residual.py"
 MODEL_KINDS = ("residual", "policy")
 
@@ -78,6 +85,8 @@ class SB3Policy:
     model trained without ``[comms]`` reads the observation without its data ages.
     ``base_gains``: the gains of the expert the residual was trained on (None: the
     scenario's); a residual is only meaningful on top of the base it learned.
+    ``gate_radius`` (m): the residual's dead-zone (:func:`~.analytic.error_gate`,
+    evaluated every step on the current observation); None: no gate.
     """
 
     def __init__(
@@ -89,8 +98,11 @@ class SB3Policy:
         hold: int = 1,
         seen: int | None = None,
         base_gains: Gains | None = None,
+        gate_radius: float | None = None,
     ) -> None:
         self.model = model
+        self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
+        self._layout = core.layout
         self.seen = seen
         self.scale = scale
         self.normalizer = normalizer
@@ -125,7 +137,8 @@ class SB3Policy:
         pi = self._pi
         if self.expert is None:
             return np.clip(pi, -1.0, 1.0)
-        return combine_residual(self.expert.act(obs), pi, self.scale)
+        gate = None if self.gate_radius is None else error_gate(obs, self._layout, self.gate_radius)
+        return combine_residual(self.expert.act(obs), pi, self.scale, gate)
 
 
 def weights_path(name: str) -> Path:
@@ -176,6 +189,8 @@ def read_model_metadata(path: str | Path) -> dict[str, Any]:
             raise ValueError(
                 f"model metadata {str(meta_path)!r}: scale={scale!r}, expected a number > 0"
             )
+    if kind == "residual":
+        check_gate_radius(meta.get("gate_radius"), f"model metadata {str(meta_path)!r}: gate_radius")
     return {**meta, "kind": kind}
 
 
@@ -223,4 +238,5 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     base_gains = (
         None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
     )
-    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen, base_gains)
+    gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
+    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen, base_gains, gate)

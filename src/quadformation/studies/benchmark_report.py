@@ -87,6 +87,37 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n" + note
 
 
+def seed_table(rows: Sequence[Mapping[str, Any]], groups: Mapping[str, Sequence[str]]) -> str:
+    """Learned rows across training seeds: per scenario and group (a name for the
+    policies in ``groups[name]``, one per seed), the mean over seeds of each
+    policy's episode mean, and [min, max] over seeds. Crash/diverged: the
+    episodes of all seeds together."""
+    by = {(r["scenario"], r["policy"]): r for r in rows}
+    keys = [k for k, _ in HEADLINE if k not in ("convergence_time", "diverged")]
+    titles = ["scenario", "policy (seeds)", *(t for k, t in HEADLINE if k in keys), "crash/diverged"]
+    lines = ["| " + " | ".join(titles) + " |", "|" + "---|" * len(titles)]
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        for name, members in groups.items():
+            runs = [by[(scenario, m)] for m in members if (scenario, m) in by]
+            if len(runs) != len(members):
+                continue
+            cells = [scenario, f"{name} ({len(runs)})"]
+            for key in keys:
+                means = [r[key]["mean"] for r in runs]
+                if any(m is None for m in means):
+                    cells.append("—")
+                    continue
+                cells.append(f"{np.mean(means):.3g} [{min(means):.3g}, {max(means):.3g}]")
+            bad = sum(round(r["diverged"]["mean"] * r["episodes"]) for r in runs)
+            cells.append(f"{bad}/{sum(r['episodes'] for r in runs)}")
+            lines.append("| " + " | ".join(cells) + " |")
+    note = (
+        "\nmean over training seeds of each seed's mean over episodes "
+        "[lowest, highest seed]; crash/diverged over every seed's episodes.\n"
+    )
+    return "\n".join(lines) + "\n" + note
+
+
 def write_plots(
     rows: Sequence[Mapping[str, Any]],
     curves: Mapping[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -163,4 +194,4 @@ def write_plots(
     return written
 
 
-__all__ = ["HEADLINE", "markdown_table", "write_plots", "write_results"]
+__all__ = ["HEADLINE", "markdown_table", "seed_table", "write_plots", "write_results"]
