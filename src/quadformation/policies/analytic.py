@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _obs_layout as L
 from ..control.expert import make_expert
 from ..control.gains import PRESETS, Gains
 
@@ -151,8 +152,6 @@ def error_gate(obs: np.ndarray, layout: Any, radius: float) -> np.ndarray:
     quadratically, so that in steady state, where the observed errors are the
     sensors' noise and the disturbances' ripple, the expert flies alone.
     """
-    from .. import _obs_layout as L
-
     obs = np.asarray(obs, dtype=np.float64)
     lead = obs[:, layout.parts()["leader_error"]]
     K = layout.max_in_degree
