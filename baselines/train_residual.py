@@ -144,9 +144,12 @@ def main(argv: list[str] | None = None) -> int:
         venv
         if args.scratch
         else ResidualVecEnv(
-            venv, scale=args.scale, penalty=args.penalty, hold=args.hold,
+            venv,
+            scale=args.scale,
+            penalty=args.penalty,
+            hold=args.hold,
             gate_radius=args.gate_radius or None,
-        )  # fmt: skip
+        )
     )
     # Returns are normalised for the critic (training-time only). An MlpPolicy's
     # observations are standardised with running statistics unless --raw-obs

@@ -280,9 +280,7 @@ assert {c.mode for c in CASES} == set(world.MODES)
 
 def test_the_cases_reach_every_copy_of_the_block_code() -> None:
     for cases in (CASES, THREADED_CASES):
-        reached = {
-            world._variant(c.mode, _scenario(c).gains.attitude_array()) for c in cases
-        }
+        reached = {world._variant(c.mode, _scenario(c).gains.attitude_array()) for c in cases}
         assert reached == set(world._VARIANTS)
 
 

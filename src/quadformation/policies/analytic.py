@@ -152,10 +152,8 @@ def error_gate(obs: np.ndarray, layout: Any, radius: float) -> np.ndarray:
     quadratically, so that in steady state, where the observed errors are the
     sensors' noise and the disturbances' ripple, the expert flies alone.
     """
-    obs = np.asarray(obs, dtype=np.float64)
-    lead = obs[:, layout.parts()["leader_error"]]
-    K = layout.max_in_degree
-    slots = obs[:, layout.neighbours : layout.neighbours + L.SLOT * K].reshape(len(obs), K, L.SLOT)
+    parts = layout.split(np.asarray(obs, dtype=np.float64))
+    lead, slots = parts["leader_error"], parts["neighbours"]
     heard = slots[..., L.SLOT_MASK : L.SLOT_MASK + 1] > 0
     pos = np.where(heard, slots[..., L.SLOT_POSITION : L.SLOT_POSITION + 3], 0.0)
     e2 = np.einsum("ri,ri->r", lead, lead) + np.einsum("rki,rki->r", pos, pos)

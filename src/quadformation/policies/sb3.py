@@ -190,7 +190,9 @@ def read_model_metadata(path: str | Path) -> dict[str, Any]:
                 f"model metadata {str(meta_path)!r}: scale={scale!r}, expected a number > 0"
             )
     if kind == "residual":
-        check_gate_radius(meta.get("gate_radius"), f"model metadata {str(meta_path)!r}: gate_radius")
+        check_gate_radius(
+            meta.get("gate_radius"), f"model metadata {str(meta_path)!r}: gate_radius"
+        )
     return {**meta, "kind": kind}
 
 

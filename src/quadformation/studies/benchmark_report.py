@@ -94,7 +94,12 @@ def seed_table(rows: Sequence[Mapping[str, Any]], groups: Mapping[str, Sequence[
     episodes of all seeds together."""
     by = {(r["scenario"], r["policy"]): r for r in rows}
     keys = [k for k, _ in HEADLINE if k not in ("convergence_time", "diverged")]
-    titles = ["scenario", "policy (seeds)", *(t for k, t in HEADLINE if k in keys), "crash/diverged"]
+    titles = [
+        "scenario",
+        "policy (seeds)",
+        *(t for k, t in HEADLINE if k in keys),
+        "crash/diverged",
+    ]
     lines = ["| " + " | ".join(titles) + " |", "|" + "---|" * len(titles)]
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         for name, members in groups.items():
