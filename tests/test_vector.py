@@ -70,6 +70,44 @@ def test_sb3_vecenv_contract() -> None:
         vec.step(np.zeros((5, 3), np.float32))
 
 
+def test_running_rows_share_one_read_only_info_and_done_rows_own_theirs() -> None:
+    import copy
+    import pickle
+
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    lengths = np.array([3, 5])  # env 0 ends at step 3, env 1 at step 5
+    vec = VecNormalize(VecMonitor(qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=lengths)))
+    vec.reset()
+    zeros = np.zeros((6, 3), np.float32)
+    for _ in range(3):
+        _, _, dones, infos = vec.step(zeros)
+    assert dones.tolist() == [True] * 3 + [False] * 3
+    running = infos[3]
+    assert running is infos[4] is infos[5]  # one object for the rows that go on
+    assert running == {"TimeLimit.truncated": False, "crash_code": 0}
+    assert isinstance(running, dict)
+    for change in (
+        lambda d: d.__setitem__("x", 1),
+        lambda d: d.update(x=1),
+        lambda d: d.setdefault("x", 1),
+        lambda d: d.pop("crash_code"),
+        lambda d: d.clear(),
+        lambda d: d.__delitem__("crash_code"),
+    ):
+        with pytest.raises(TypeError, match="read-only; copy it first"):
+            change(running)
+    mine = running.copy()
+    mine["x"] = 1  # a copy is an ordinary dict
+    assert type(mine) is dict and "x" not in running
+    assert type(copy.deepcopy(running)) is dict
+    assert type(pickle.loads(pickle.dumps(running))) is dict
+    # The done rows' infos are their own, written to by SB3's wrappers
+    # (VecMonitor's "episode", VecNormalize's normalised terminal_observation).
+    assert len({id(i) for i in infos[:3]}) == 3
+    assert all("episode" in i and "terminal_observation" in i for i in infos[:3])
+
+
 def test_sb3_crash_sets_terminal_not_truncated() -> None:
     vec = qf.make_sb3_vec_env("paper", num_envs=1, action_mode="thrust_torque")
     vec.seed(0)

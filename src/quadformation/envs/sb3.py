@@ -9,7 +9,11 @@ infos (SB3's ``DummyVecEnv`` contract), and the env is reset inside
 ``crash_code`` (``quadformation.CrashCode``, 0 unless its env crashed in this
 step) on every step, ``reset_infos`` ``crash_code``; the rows of an env that
 ended also carry its terminal step's ``formation_error`` and
-``centroid_error`` (m, capped on a crash step). Seeds follow SB3: ``seed(s)`` then
+``centroid_error`` (m, capped on a crash step). The rows of the envs that did
+not end share one read-only info (:class:`ReadOnlyInfo`, a ``dict`` whose
+mutators raise): building a dict per row cost more than the physics' last
+fifth at 12,288 rows, and SB3's wrappers only write to the infos of done rows,
+which are ordinary dicts of their own. Seeds follow SB3: ``seed(s)`` then
 ``reset()`` gives env b the stream ``s + b``, the same as a single
 ``formation_v0`` env reset with ``seed = s + b``.
 """
@@ -27,6 +31,30 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from ..task.actions import as_real_array, check_actions
 from .core import FormationCore, check_seed
 from .formation import OBS_BOUND
+
+
+class ReadOnlyInfo(dict):
+    """A ``dict`` that refuses changes: the info shared by the rows that did not end.
+
+    Reading works as on any dict (``info["crash_code"]``, ``.get``, ``.copy()``,
+    which returns an ordinary dict to change). Every mutator raises TypeError.
+    """
+
+    def _refuse(self, *args: Any, **kwargs: Any) -> Any:
+        raise TypeError(
+            "this info is shared by every row whose episode did not end, and is read-only; "
+            "copy it first (dict(info) or info.copy())"
+        )
+
+    __setitem__ = __delitem__ = __ior__ = _refuse
+    clear = pop = popitem = setdefault = update = _refuse
+
+    def __reduce__(self) -> Any:  # pickles (e.g. to a subprocess) as a plain dict
+        return (dict, (dict(self),))
+
+
+#: What every row whose env did not end carries (one object, shared).
+_RUNNING_INFO = ReadOnlyInfo({"TimeLimit.truncated": False, "crash_code": 0})
 
 
 class FormationSB3VecEnv(VecEnv):
@@ -92,24 +120,23 @@ class FormationSB3VecEnv(VecEnv):
         done_env = term | trunc
         dones = np.repeat(done_env, n)
         # Every row's info carries TimeLimit.truncated (SB3 reads it on done rows)
-        # and crash_code (0 unless its env crashed now) on every step: B·n copies
-        # of one template, made by dict() through map (no Python loop), cheaper
-        # than a setdefault pass or a list comprehension (with per-row errors
-        # as well, the comprehension cost ~3.5 ms at B·n = 12,288, 70 % of the step).
-        template = {"TimeLimit.truncated": False, "crash_code": 0}
-        infos: list[dict[str, Any]] = list(map(dict, itertools.repeat(template, self.num_envs)))
+        # and crash_code (0 unless its env crashed now) on every step. The rows
+        # that go on share one read-only dict (a list of one object, repeated):
+        # a dict per row cost ~0.65 ms at B·n = 12,288, 15 % of the step.
+        infos: list[dict[str, Any]] = [_RUNNING_INFO] * self.num_envs
         if done_env.any():
             rows_env = np.flatnonzero(done_env)
             for b in rows_env:
                 truncated, code = bool(trunc[b]), int(info["crash_code"][b])
                 e_f, e_c = float(info["formation_error"][b]), float(info["centroid_error"][b])
                 for r in range(b * n, (b + 1) * n):
-                    d = infos[r]
-                    d["TimeLimit.truncated"] = truncated
-                    d["crash_code"] = code
-                    d["terminal_observation"] = flat[r].copy()
-                    d["formation_error"] = e_f
-                    d["centroid_error"] = e_c
+                    infos[r] = {
+                        "TimeLimit.truncated": truncated,
+                        "crash_code": code,
+                        "terminal_observation": flat[r].copy(),
+                        "formation_error": e_f,
+                        "centroid_error": e_c,
+                    }
             core.reset_rows(rows_env)
             fresh = core.observe(rows_env).reshape(len(rows_env) * n, -1)
             rows = (rows_env[:, None] * n + np.arange(n)).reshape(-1)
