@@ -79,3 +79,53 @@ def test_a_crash_costs_the_penalty_on_capped_errors(mode: str) -> None:
         want = want - 0.5 * np.sum(a**2, axis=-1)
     want[1] -= 10.0  # the default crash penalty, on the crashed env only
     np.testing.assert_allclose(reward, want, rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["team", "local"])
+def test_the_bounded_shape_pays_s_over_s_plus_e_per_term(mode: str) -> None:
+    kw = {"reward_mode": mode, "reward_shape": "bounded", "error_scale": 0.5, **WEIGHTS}
+    core = qf.make_vec_core("hexagon_ring", num_envs=3, **kw)
+    core.reset(seed=4)
+    core.state.x[1, 2, 0] += 1e3  # env 1 crashes: its terms are taken at the caps
+    a = np.random.default_rng(0).uniform(-1, 1, (3, core.n_agents, core.actions.dim))
+    a = a.astype(np.float32)
+    _, reward, terminated, _, _ = core.step(a)
+    assert terminated.tolist() == [False, True, False]
+    e_f, e_c, e_i, lead = _errors(core)
+    cap_f, cap_c = core.error_caps
+
+    def term(e: np.ndarray, cap: float) -> np.ndarray:
+        return 0.5 / (0.5 + np.minimum(e, cap))
+
+    a64 = a.astype(np.float64)
+    if mode == "team":
+        want = 2.0 * term(e_f, cap_f) + 3.0 * term(e_c, cap_c)
+        want = want - 0.5 * np.mean(np.sum(a64**2, axis=-1), axis=1)
+        want = np.repeat(want[:, None], core.n_agents, 1)
+    else:
+        want = 2.0 * term(e_i, cap_f) + 3.0 * term(lead, cap_c) - 0.5 * np.sum(a64**2, axis=-1)
+    want[1] -= 10.0
+    np.testing.assert_allclose(reward, want, rtol=1e-12)
+
+
+def test_under_the_bounded_shape_flying_on_pays_more_than_crashing() -> None:
+    """Every step flown, however far off, earns more than the nothing after a crash."""
+    core = qf.make_vec_core("paper", num_envs=2, reward_shape="bounded")
+    core.reset(seed=0)
+    core.state.x[:, :, 0:3] += np.array([[30.0, 0.0, 0.0], [0.0, 60.0, 0.0]])[:, None, :]
+    _, reward, terminated, _, _ = core.step(np.zeros((2, 3, 3), np.float32))
+    assert not terminated.any() and np.all(reward > 0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"reward_shape": "exp"}, r"reward_shape='exp' is not one of \('linear', 'bounded'\)"),
+        ({"reward_shape": "bounded", "error_scale": 0.0}, r"error_scale=0\.0: expected a finite"),
+        ({"error_scale": float("nan")}, r"error_scale=nan"),
+        ({"error_scale": True}, r"error_scale=True"),
+    ],
+)
+def test_bad_reward_shape_arguments_name_the_field(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        qf.make_vec_core("paper", **kwargs)

@@ -67,6 +67,8 @@ class TaskConfig:
         centroid_weight: w_c, per metre of centroid error.
         effort_weight: w_u, per unit of mean squared normalised action.
         crash_penalty: subtracted on the step that crashes.
+        reward_shape: ``"linear"`` (−w·e per error term) or ``"bounded"`` (w·s/(s + e)).
+        error_scale: s of the ``"bounded"`` shape, m.
         absolute_observations: observe absolute positions instead of relative ones.
         acceleration_scale: m/s² of a unit action in acceleration mode.
     """
@@ -80,6 +82,8 @@ class TaskConfig:
     centroid_weight: float
     effort_weight: float
     crash_penalty: float
+    reward_shape: str
+    error_scale: float
     absolute_observations: bool
     acceleration_scale: float
 

@@ -98,6 +98,8 @@ def build_core(
     centroid_weight: float = 1.0,
     effort_weight: float = 0.0,
     crash_penalty: float = 10.0,
+    reward_shape: str = "linear",
+    error_scale: float = 1.0,
     absolute_observations: bool = False,
     acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
     max_cycles: int | np.ndarray | None = None,
@@ -116,7 +118,13 @@ def build_core(
         inner_loop=inner_loop,
         acceleration_scale=acceleration_scale,
         reward=RewardConfig(
-            formation_weight, centroid_weight, effort_weight, crash_penalty, reward_mode
+            formation_weight,
+            centroid_weight,
+            effort_weight,
+            crash_penalty,
+            reward_mode,
+            reward_shape,
+            error_scale,
         ),
         absolute_observations=absolute_observations,
         max_cycles=max_cycles,

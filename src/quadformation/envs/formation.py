@@ -88,6 +88,8 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     ``−(w_f·E_f + w_c·E_c) − w_u·mean‖a‖² − crash_penalty·[crash]`` with
     ``E_f = sqrt(Σ_{edges i<j} ‖p_i − p_j − Δ_ij‖²)`` and ``E_c = ‖mean p − χ_d‖`` (m).
     ``reward_mode="local"``: each agent's own in-edges and leader term.
+    ``reward_shape="bounded"``: each ``−w·e`` term becomes ``w·s/(s + e)``
+    (``s = error_scale``), so that flying on always pays more than crashing.
 
     ## Starting state
     The scenario's initial positions (fixed, or uniform in a region), attitudes,
@@ -119,6 +121,8 @@ class FormationEnv(RenderingMixin, ParallelEnv):
     inner_loop: "finite_time" (default) or "ideal" (acceleration mode only).
     reward_mode: "team" (default) or "local".
     formation_weight, centroid_weight, effort_weight, crash_penalty: reward weights.
+    reward_shape: "linear" (default: −w·e per error term) or "bounded" (w·s/(s + e)).
+    error_scale: s of the bounded shape, m (default 1).
     absolute_observations: append p_i, χ_d, χ̇_d to observations (default False).
     acceleration_scale: m/s² per unit action in acceleration mode (default 40).
     max_cycles: episode length in steps (default from the scenario).
@@ -149,6 +153,8 @@ class FormationEnv(RenderingMixin, ParallelEnv):
         centroid_weight: float = 1.0,
         effort_weight: float = 0.0,
         crash_penalty: float = 10.0,
+        reward_shape: str = "linear",
+        error_scale: float = 1.0,
         absolute_observations: bool = False,
         acceleration_scale: float = DEFAULT_ACCELERATION_SCALE,
         max_cycles: int | None = None,
@@ -171,6 +177,8 @@ class FormationEnv(RenderingMixin, ParallelEnv):
             centroid_weight=centroid_weight,
             effort_weight=effort_weight,
             crash_penalty=crash_penalty,
+            reward_shape=reward_shape,
+            error_scale=error_scale,
             absolute_observations=absolute_observations,
             acceleration_scale=acceleration_scale,
             max_cycles=max_cycles,

@@ -7,6 +7,13 @@ Reward (per env, ``reward_mode="team"``, the same for every agent)::
 
     r = −(w_f·E_f + w_c·E_c) − w_u·mean_i ‖a_i‖² − crash_penalty·[crash]
 
+``reward_shape="bounded"`` replaces each error term −w·e by ``w·s/(s + e)``, with
+``s = error_scale`` (m): a reward in (0, w] per term that is w at zero error,
+w/2 at e = s, and still falls, as 1/e, tens of metres away. The team then earns
+more by flying on than by crashing, whatever its error; under the default
+``"linear"`` shape every step costs the error, so a learner far from the
+formation can raise its return by ending the episode early (docs/benchmark.md).
+
 ``reward_mode="local"`` gives agent i
 ``r_i = −(w_f·e_i + w_c·b_i·‖e_L,i‖) − w_u·‖a_i‖² − crash_penalty·[crash]``,
 with ``e_i = sqrt(Σ_{j ∈ N_i} ‖p_i − p_j − Δ_ij‖²)`` over its own in-edges and
@@ -25,6 +32,7 @@ is within R of the reference, i.e. on any step that did not crash (both at most
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +41,7 @@ from .._types import FloatArray
 from ..scenario import Scenario
 
 REWARD_MODES = ("team", "local")
+REWARD_SHAPES = ("linear", "bounded")
 # Upper limit of the error caps (m): far above any bound radius in use, and small
 # enough that rewards built from capped errors stay inside float32's range (SB3
 # casts rewards to float32) for reward weights up to 1e8.
@@ -55,10 +64,18 @@ class RewardConfig:
     effort_weight: float = 0.0
     crash_penalty: float = 10.0
     mode: str = "team"
+    shape: str = "linear"
+    error_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, str) or self.mode not in REWARD_MODES:
             raise ValueError(f"reward_mode={self.mode!r} is not one of {REWARD_MODES}")
+        if not isinstance(self.shape, str) or self.shape not in REWARD_SHAPES:
+            raise ValueError(f"reward_shape={self.shape!r} is not one of {REWARD_SHAPES}")
+        s = self.error_scale
+        if not (is_real_number(s) and np.isfinite(s) and s > 0):
+            raise ValueError(f"error_scale={s!r}: expected a finite number > 0 (m)")
+        object.__setattr__(self, "error_scale", float(s))
         for name in ("formation_weight", "centroid_weight", "effort_weight", "crash_penalty"):
             v = getattr(self, name)
             if not (is_real_number(v) and np.isfinite(v) and v >= 0):
@@ -114,6 +131,17 @@ def local_errors(
     return e_i, lead
 
 
+def _linear(e: FloatArray) -> FloatArray:
+    return -e
+
+
+def _bounded(scale: float) -> Callable[[FloatArray], FloatArray]:
+    def term(e: FloatArray) -> FloatArray:
+        return scale / (scale + e)
+
+    return term
+
+
 def reward(
     config: RewardConfig,
     e_f: FloatArray,
@@ -129,11 +157,12 @@ def reward(
     mode; capped here on crash steps, with ``caps`` = :func:`error_caps`)."""
     rc = config
     crash = rc.crash_penalty * terminated
+    term = _linear if rc.shape == "linear" else _bounded(rc.error_scale)
     effort: np.ndarray | float = 0.0
     if rc.effort_weight:
         effort = np.einsum("bia,bia->bi", actions, actions, dtype=np.float64)
     if rc.mode == "team":
-        r = -(rc.formation_weight * e_f + rc.centroid_weight * e_c) - crash
+        r = rc.formation_weight * term(e_f) + rc.centroid_weight * term(e_c) - crash
         if rc.effort_weight:
             r = r - rc.effort_weight * effort.mean(axis=1)  # type: ignore[union-attr]
         return np.repeat(r[:, None], actions.shape[1], axis=1)
@@ -144,5 +173,6 @@ def reward(
         cap_f, cap_c = caps
         e_i[terminated] = np.fmin(e_i[terminated], cap_f)  # NaN -> the cap
         lead[terminated] = np.fmin(lead[terminated], cap_c)
-    r = -(rc.formation_weight * e_i + rc.centroid_weight * lead) - rc.effort_weight * effort
+    r = rc.formation_weight * term(e_i) + rc.centroid_weight * term(lead)
+    r = r - rc.effort_weight * effort
     return r - crash[:, None]

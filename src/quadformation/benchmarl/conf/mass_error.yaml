@@ -11,5 +11,7 @@ formation_weight: 1.0
 centroid_weight: 1.0
 effort_weight: 0.0
 crash_penalty: 10.0
+reward_shape: linear
+error_scale: 1.0
 absolute_observations: false
 acceleration_scale: 40.0
