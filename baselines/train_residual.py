@@ -32,11 +32,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
-from quadformation.envs.residual import ResidualVecEnv
+from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
 
@@ -58,7 +59,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--scratch", action="store_true", help="PPO from scratch (no expert)")
     p.add_argument("--penalty", type=float, default=1.0, help="reward cost of ‖residual‖²")
     p.add_argument(
-        "--hold", type=int, default=10, help="control periods each residual is held (--scratch: 1)"
+        "--hold",
+        type=int,
+        default=None,
+        help="control periods each learner action is held (default 10; --scratch: 1)",
     )
     p.add_argument(
         "--gate-radius",
@@ -85,6 +89,14 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         default=1.0,
         help="weight of the centroid error in the training reward (the env's centroid_weight)",
     )
+    p.add_argument(
+        "--reward-shape",
+        default="linear",
+        choices=["linear", "bounded"],
+        help="the env's reward_shape (quadformation.task.reward): 'bounded' pays\n"
+        "s/(s + e) per error term, so that flying on always beats crashing",
+    )
+    p.add_argument("--error-scale", type=float, default=1.0, help="the env's error_scale s, m")
     p.add_argument("--sde", action="store_true", help="state-dependent exploration (gSDE)")
     p.add_argument(
         "--raw-obs",
@@ -107,6 +119,40 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+class EpisodeErrors(BaseCallback):
+    """Logs the errors at the end of the episodes that ended in each rollout.
+
+    ``rollout/ep_final_formation_error`` and ``rollout/ep_final_centroid_error``
+    (m): the mean, over the rows that ended, of E_f and E_c on their episode's
+    last step (the SB3 VecEnv puts them in those rows' infos; capped on a crash
+    step). ``rollout/ep_crash_fraction``: the share of ended rows that crashed.
+    Reads the infos only: the training is the same with or without it.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._sums = np.zeros(3)
+        self._count = 0
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        for r in np.flatnonzero(self.locals["dones"]):
+            info = infos[r]
+            crashed = float(info.get("crash_code", 0) != 0)
+            self._sums += (info["formation_error"], info["centroid_error"], crashed)
+            self._count += 1
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self._count:
+            mean = self._sums / self._count
+            self.logger.record("rollout/ep_final_formation_error", float(mean[0]))
+            self.logger.record("rollout/ep_final_centroid_error", float(mean[1]))
+            self.logger.record("rollout/ep_crash_fraction", float(mean[2]))
+        self._sums[:] = 0.0
+        self._count = 0
+
+
 def _preset_of(gains: qf.Gains) -> str:
     """The name of the preset ``gains`` is (the training scenario's expert)."""
     from quadformation.control.gains import PRESETS
@@ -119,8 +165,8 @@ def _preset_of(gains: qf.Gains) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    if args.scratch:
-        args.hold = 1  # the learner acts every period
+    if args.hold is None:
+        args.hold = 1 if args.scratch else 10
     if args.policy is None:
         args.policy = "mlp" if args.scratch else "error"
     torch.set_num_threads(args.threads)
@@ -138,10 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         max_cycles=lengths,
         reward_mode=args.reward_mode,
         centroid_weight=args.centroid_weight,
+        reward_shape=args.reward_shape,
+        error_scale=args.error_scale,
     )
     venv.seed(args.seed)
     env = (
-        venv
+        HoldVecEnv(venv, args.hold)
         if args.scratch
         else ResidualVecEnv(
             venv,
@@ -162,7 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.policy == "mlp":
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
-        policy, policy_kwargs = ErrorResidualPolicy, policy_kwargs_for(venv.core.layout)
+        # Flying alone (--scratch), the actor also reads the reference's acceleration.
+        policy_kwargs = policy_kwargs_for(venv.core.layout, feedforward=args.scratch)
+        policy = ErrorResidualPolicy
     model = PPO(
         policy,
         env,
@@ -189,13 +239,14 @@ def main(argv: list[str] | None = None) -> int:
     formats = ["csv", "stdout"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(log_dir), formats))
     t0 = time.time()
-    model.learn(total_timesteps=args.timesteps, progress_bar=False)
+    model.learn(total_timesteps=args.timesteps, callback=EpisodeErrors(), progress_bar=False)
     wall = time.time() - t0
+    model.logger.close()  # flush and close progress.csv
     model.save(out)
     meta = {
         "kind": "policy" if args.scratch else "residual",
         "scale": None if args.scratch else args.scale,
-        "hold": 1 if args.scratch else args.hold,
+        "hold": args.hold,
         "gate_radius": None if args.scratch else (args.gate_radius or None),
         # The expert the residual was trained on: the benchmark rebuilds that base.
         "base_gains": None if args.scratch else _preset_of(qf.load_scenario(args.scenario).gains),
@@ -208,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
             k: getattr(args, k)
             for k in ("num_envs", "n_steps", "batch_size", "epochs", "lr", "gamma",
                       "gae_lambda", "ent_coef", "log_std_init", "target_kl", "reward_mode",
-                      "centroid_weight", "sde",
+                      "centroid_weight", "reward_shape", "error_scale", "sde",
                       "penalty", "raw_obs", "policy")
         },
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),

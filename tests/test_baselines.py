@@ -81,6 +81,50 @@ def test_held_residual_is_the_expert_plus_a_constant_for_hold_periods() -> None:
     assert ended.all()
 
 
+def test_hold_repeats_the_action_and_sums_the_rewards() -> None:
+    """HoldVecEnv (a learned-only policy's action repeat) is the env stepped ``hold``
+    times with the same action, ended rows keeping their episode's sum."""
+    from quadformation.envs.residual import HoldVecEnv
+
+    kw = {"time": {"duration": 0.1}}  # 10 periods: the episode ends inside the 3rd hold
+    held = HoldVecEnv(qf.make_sb3_vec_env("paper", num_envs=2, **kw), hold=4)
+    ref = qf.make_sb3_vec_env("paper", num_envs=2, **kw)
+    held.seed(5)
+    ref.seed(5)
+    held.reset()
+    ref.reset()
+    rng = np.random.default_rng(1)
+    for step in range(3):
+        a = rng.uniform(-0.1, 0.1, (6, 3)).astype(np.float32)
+        obs_h, rew_h, done_h, _ = held.step(a)
+        total, ended = np.zeros(6), np.zeros(6, bool)
+        for _ in range(4):
+            obs_e, rew_e, done_e, _ = ref.step(a)
+            total[~ended] += rew_e[~ended]
+            ended |= done_e
+        np.testing.assert_array_equal(obs_h, obs_e)
+        np.testing.assert_allclose(rew_h, total, rtol=1e-6)
+        np.testing.assert_array_equal(done_h, ended)
+        assert done_h.all() == (step == 2)
+    for hold in (0, 1.5, False):
+        with pytest.raises(ValueError, match=f"hold={hold!r}: must be an int >= 1"):
+            HoldVecEnv(ref, hold=hold)
+    with pytest.raises(ValueError, match=r"actions have shape \(6, 2\); expected \(6, 3\)"):
+        held.step(np.zeros((6, 2), np.float32))
+
+
+def test_the_feedforward_actor_also_reads_the_reference_acceleration() -> None:
+    from quadformation.policies.learn import error_indices, policy_kwargs_for
+
+    layout = qf.make_sb3_vec_env("paper", num_envs=1).core.layout
+    leader, errors, _ = error_indices(layout)
+    ref = layout.parts()["reference_accel"]
+    with_ff = policy_kwargs_for(layout, feedforward=True)["indices"]
+    assert with_ff["leader"] == [*range(ref.start, ref.stop), *leader]
+    assert with_ff["errors"] == errors
+    assert policy_kwargs_for(layout)["indices"]["leader"] == leader
+
+
 def test_residual_rejects_bad_scale_and_nan() -> None:
     venv = qf.make_sb3_vec_env("paper", num_envs=1)
     with pytest.raises(ValueError, match="scale"):
@@ -261,3 +305,45 @@ def test_shipped_weights_run_through_the_harness(tmp_path: Path) -> None:
     )  # fmt: skip
     assert {r["policy"] for r in rows} == {"residual-ppo", "ppo"}
     assert (tmp_path / "results.json").is_file()
+
+
+def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
+    tmp_path: Path,
+) -> None:
+    """``train_residual.py --scratch --policy error --hold N``: the learned-only
+    recipe end to end, at toy size; the JSON records what the loader needs and
+    the log has the error columns the training curves draw."""
+    import csv
+    import importlib.util
+    import sys
+
+    from quadformation.policies.sb3 import load_sb3
+
+    script = Path(__file__).resolve().parents[1] / "baselines" / "train_residual.py"
+    spec = importlib.util.spec_from_file_location("train_residual", script)
+    assert spec is not None and spec.loader is not None
+    train = importlib.util.module_from_spec(spec)
+    sys.modules["train_residual"] = train
+    spec.loader.exec_module(train)
+    out = tmp_path / "toy.zip"
+    argv = [
+        "--scratch", "--policy", "error", "--hold", "5", "--reward-shape", "bounded",
+        "--error-scale", "2", "--reward-mode", "local", "--num-envs", "2",
+        "--episode-seconds", "0.5", "--timesteps", "1024", "--n-steps", "64",
+        "--batch-size", "128", "--epochs", "1", "--log-std-init", "-2.5", "--threads", "1",
+        "--out", str(out),
+    ]  # fmt: skip
+    assert train.main(argv) == 0
+    meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
+    assert meta["kind"] == "policy" and meta["hold"] == 5
+    hp = meta["hyperparameters"]
+    assert (hp["reward_shape"], hp["error_scale"], hp["policy"]) == ("bounded", 2.0, "error")
+    with (tmp_path / "toy" / "progress.csv").open(encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    errors = [float(r["rollout/ep_final_formation_error"]) for r in rows]
+    assert errors and all(e > 0 for e in errors)
+    core = qf.make_vec_core("paper", num_envs=1)
+    policy = load_sb3(out, core, None)
+    assert policy.hold == 5 and policy.expert is None
+    obs = core.reset(seed=0).reshape(3, -1)
+    assert policy.act(obs).shape == (3, 3)

@@ -1,5 +1,9 @@
 """Residual RL on top of an analytic policy: action = clip(base + scale · π(o), −1, 1).
 
+Also the action repeat both wrappers share: :class:`HoldVecEnv` holds each
+learner action for ``hold`` control periods (the learned-only baseline trains
+through it; ``hold`` below says what one learner step is).
+
 :class:`ResidualVecEnv` wraps an agents-as-envs SB3 VecEnv: the learner's action
 is a residual in [-1, 1]^A; the wrapper computes the base policy's action (the
 paper's expert by default, or any name of ``policies.POLICIES``) from the same
@@ -40,8 +44,82 @@ from ..policies.analytic import _core, check_gate_radius
 from ..task.actions import as_real_array
 
 
-class ResidualVecEnv(VecEnvWrapper):
+def check_hold(hold: Any, what: str) -> int:
+    """``hold`` as an int >= 1, or a ValueError naming ``what``."""
+    if isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1:
+        raise ValueError(f"{what}={hold!r}: must be an int >= 1 (control periods)")
+    return int(hold)
+
+
+def _finite_float32(actions: Any, what: str, shape: tuple[int, ...]) -> np.ndarray:
+    """``actions`` as float32 of ``shape``; non-finite entries or another shape raise."""
+    with np.errstate(over="ignore"):  # float64 beyond float32's range: inf, named below
+        a = as_real_array(actions, what).astype(np.float32)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(
+            f"{what}{list(idx)} = {np.asarray(actions)[idx].item()!r}: "
+            f"{what} must be finite (and within float32's range)"
+        )
+    if a.shape != shape:
+        raise ValueError(f"{what} have shape {a.shape}; expected {shape}")
+    return a
+
+
+class HoldVecEnv(VecEnvWrapper):
+    """Each learner action held for ``hold`` control periods (an action repeat).
+
+    One learner step is ``hold`` env steps and its reward the sum of theirs; an
+    episode that ends inside the hold ends the learner step as the module
+    docstring says. Subclasses change what one env step sends (``_env_step``).
+    """
+
+    def __init__(self, venv: Any, hold: int = 1) -> None:
+        self.hold = check_hold(hold, "hold")
+        self._held: np.ndarray | None = None
+        super().__init__(venv)
+        self._obs: np.ndarray | None = None
+
+    def reset(self) -> np.ndarray:
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._obs is None:
+            raise RuntimeError("step() called before reset(): reset() has not been called yet")
+        shape = self._obs.shape[:1] + self.action_space.shape
+        self._held = _finite_float32(actions, self._what, shape)
+
+    _what = "actions"
+
+    def _env_step(self, action: np.ndarray) -> tuple[Any, ...]:
+        self.venv.step_async(action)
+        obs, rew, dones, infos = self.venv.step_wait()
+        self._obs = obs
+        return obs, rew, dones, infos
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        if self._held is None:
+            raise RuntimeError("step_wait() called before step_async()")
+        held, self._held = self._held, None
+        obs, rew, dones, infos = self._env_step(held)
+        total = rew.astype(np.float64)
+        ended = dones.copy()
+        for _ in range(self.hold - 1):
+            obs, rew, dones, step_infos = self._env_step(held)
+            live = ~ended
+            total[live] += rew[live]
+            for r in np.flatnonzero(live):  # an ended row keeps its terminal info
+                infos[r] = step_infos[r]
+            ended |= dones
+        return obs, total.astype(np.float32), ended, infos
+
+
+class ResidualVecEnv(HoldVecEnv):
     """Residual-action wrapper over :class:`~quadformation.envs.sb3.FormationSB3VecEnv`."""
+
+    _what = "residual actions"
 
     def __init__(
         self,
@@ -57,21 +135,15 @@ class ResidualVecEnv(VecEnvWrapper):
             raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
         if not (np.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"residual penalty={penalty!r}: must be finite and >= 0")
-        if isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1:
-            raise ValueError(f"residual hold={hold!r}: must be an int >= 1 (control periods)")
         self.penalty = float(penalty)
-        self.hold = int(hold)
-        self._residual: np.ndarray | None = None
-        super().__init__(venv)
+        super().__init__(venv, check_hold(hold, "residual hold"))
         self.scale = float(scale)
         self.base = base
         self.expert = make_policy(base, venv)
-        self._obs: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
-        obs = self.venv.reset()
+        obs = super().reset()
         self.expert.reset()
-        self._obs = obs
         return obs
 
     def expert_action(self) -> np.ndarray:
@@ -79,51 +151,15 @@ class ResidualVecEnv(VecEnvWrapper):
             raise RuntimeError("call reset() first")
         return self.expert.act(self._obs)
 
-    def step_async(self, actions: np.ndarray) -> None:
-        if self._obs is None:
-            raise RuntimeError("step() called before reset(): reset() has not been called yet")
-        with np.errstate(over="ignore"):  # float64 beyond float32's range: inf, named below
-            residual = as_real_array(actions, "residual actions").astype(np.float32)
-        bad = ~np.isfinite(residual)
-        if bad.any():
-            idx = tuple(int(v) for v in np.argwhere(bad)[0])
-            raise ValueError(
-                f"residual actions{list(idx)} = {np.asarray(actions)[idx].item()!r}: "
-                "residual actions must be finite (and within float32's range)"
-            )
-        if residual.shape != self._obs.shape[:1] + self.action_space.shape:
-            raise ValueError(
-                f"residual actions have shape {residual.shape}; expected "
-                f"{self._obs.shape[:1] + self.action_space.shape}"
-            )
-        self._residual = residual
-
     def _env_step(self, residual: np.ndarray) -> tuple[Any, ...]:
         assert self._obs is not None
         gate = None
         if self.gate_radius is not None:
             gate = error_gate(self._obs, _core(self.venv).layout, self.gate_radius)
-        self.venv.step_async(combine_residual(self.expert_action(), residual, self.scale, gate))
-        obs, rew, dones, infos = self.venv.step_wait()
+        action = combine_residual(self.expert_action(), residual, self.scale, gate)
+        obs, rew, dones, infos = super()._env_step(action)
         if self.penalty:
             rew = rew - self.penalty * np.einsum("ra,ra->r", residual, residual)
         if dones.any():
             self.expert.reset(np.flatnonzero(dones))
-        self._obs = obs
         return obs, rew, dones, infos
-
-    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        if self._residual is None:
-            raise RuntimeError("step_wait() called before step_async()")
-        residual, self._residual = self._residual, None
-        obs, rew, dones, infos = self._env_step(residual)
-        total = rew.astype(np.float64)
-        ended = dones.copy()
-        for _ in range(self.hold - 1):
-            obs, rew, dones, step_infos = self._env_step(residual)
-            live = ~ended
-            total[live] += rew[live]
-            for r in np.flatnonzero(live):  # an ended row keeps its terminal info
-                infos[r] = step_infos[r]
-            ended |= dones
-        return obs, total.astype(np.float32), ended, infos

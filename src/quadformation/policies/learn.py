@@ -127,9 +127,20 @@ class ErrorResidualPolicy(ActorCriticPolicy):
         )
 
 
-def policy_kwargs_for(layout: ObsLayout, hidden: list[int] | None = None) -> dict[str, Any]:
-    """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``."""
+def policy_kwargs_for(
+    layout: ObsLayout, hidden: list[int] | None = None, feedforward: bool = False
+) -> dict[str, Any]:
+    """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``.
+
+    ``feedforward``: the actor also reads the reference's acceleration χ̈_d (the
+    ``reference_accel`` entries), which a policy flying without the expert needs
+    to follow a turning reference with no steady lag; its mean action is then 0
+    where the errors and χ̈_d are all 0.
+    """
     leader, errors, weights = error_indices(layout)
+    if feedforward:
+        ref = layout.parts()["reference_accel"]
+        leader = [*range(ref.start, ref.stop), *leader]
     return {
         "indices": {"leader": leader, "errors": errors, "weights": weights},
         "hidden": list(hidden or [64, 64]),
