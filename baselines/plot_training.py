@@ -1,4 +1,6 @@
-"""Plot the SB3 training logs (progress.csv) of the shipped baselines.
+"""Plot the SB3 training logs (progress.csv) of the shipped baselines: the return,
+the formation error at the end of the training episodes, and the critic's fit,
+against env agent-steps.
 
 python baselines/plot_training.py --out docs/figures/training_curves.png
 """
@@ -12,6 +14,13 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+#: The shipped models whose logs are drawn (baselines/weights/<name>/progress.csv).
+MODELS = (
+    "residual_ppo", "residual_ppo_seed1", "residual_ppo_seed2",
+    "ippo", "ippo_seed1", "ippo_seed2", "ppo_scratch",
+)  # fmt: skip
+#: train_residual.py's EpisodeErrors column: E_f on the last step of the episodes that ended.
+ERROR = "rollout/ep_final_formation_error"
 
 
 def read(path: Path) -> dict[str, list[float]]:
@@ -32,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=90)
-    for name in ("residual_ppo", "residual_ppo_seed1", "residual_ppo_seed2", "ppo_scratch"):
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), dpi=90)
+    for name in MODELS:
         log = HERE / "weights" / name / "progress.csv"
         if not log.is_file():
             print(f"missing {log}", file=sys.stderr)
@@ -43,12 +52,18 @@ def main(argv: list[str] | None = None) -> int:
         hold = meta.get("hold", 1)  # one learner step = `hold` env steps
         steps = [s * hold for s in cols["time/total_timesteps"]]
         label = f"{name} (hold {hold})" if hold > 1 else name
+        nan = [float("nan")] * len(steps)
         axes[0].plot(steps, cols["rollout/ep_rew_mean"], label=label)
-        axes[1].plot(steps, cols.get("train/explained_variance", [float("nan")] * len(steps)),
-                     label=label)  # fmt: skip
+        # Logs written before the error callback (EpisodeErrors) have no error column.
+        if ERROR in cols:
+            axes[1].plot(steps, cols[ERROR], label=label)
+        axes[2].plot(steps, cols.get("train/explained_variance", nan), label=label)
     axes[0].set(xlabel="env agent-steps", ylabel="episode return (per row)", title="return")
     axes[0].set_yscale("symlog")
-    axes[1].set(xlabel="env agent-steps", ylabel="explained variance", title="critic fit")
+    axes[1].set(xlabel="env agent-steps", ylabel="E_f at episode end (m)",
+                title="formation error at episode end")  # fmt: skip
+    axes[1].set_yscale("log")
+    axes[2].set(xlabel="env agent-steps", ylabel="explained variance", title="critic fit")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()

@@ -768,6 +768,7 @@ _LIVE = {
     "<!-- live:heldout -->": lambda: benchmark_results_table("heldout"),
     "<!-- live:heldout-seeds -->": lambda: benchmark_results_table("heldout", True),
     "<!-- live:residual-selection -->": lambda: benchmark_results_table("residual_selection"),
+    "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
             lambda name=name: reproduction_table(name)

@@ -24,9 +24,15 @@ LEARNED_POLICIES = {
     "residual-ppo-seed1": "residual_ppo_seed1.zip",
     "residual-ppo-seed2": "residual_ppo_seed2.zip",
     "ppo": "ppo_scratch.zip",
+    "ippo": "ippo.zip",  # learned-only, training seed 0
+    "ippo-seed1": "ippo_seed1.zip",
+    "ippo-seed2": "ippo_seed2.zip",
 }
 #: The learned rows trained on several seeds: row name -> its models, one per seed.
-SEED_GROUPS = {"residual-ppo": ("residual-ppo", "residual-ppo-seed1", "residual-ppo-seed2")}
+SEED_GROUPS = {
+    "residual-ppo": ("residual-ppo", "residual-ppo-seed1", "residual-ppo-seed2"),
+    "ippo": ("ippo", "ippo-seed1", "ippo-seed2"),
+}
 TRAINING_COMMAND = "python baselines/train_residual.py"
 MODEL_KINDS = ("residual", "policy")
 
@@ -142,7 +148,7 @@ class SB3Policy:
 
 
 def weights_path(name: str) -> Path:
-    """The file of a shipped model (``"residual-ppo"`` or ``"ppo"``).
+    """The file of a shipped model (a name of ``LEARNED_POLICIES``, e.g. ``"ippo"``).
 
     Looks in ``<package>/weights`` (installed) and then in the repository's
     ``baselines/weights``; raises FileNotFoundError naming both and the

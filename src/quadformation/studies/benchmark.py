@@ -17,8 +17,9 @@ Policies
 
 * a name of :data:`quadformation.policies.POLICIES` (``expert``,
   ``expert-no-observer``, ``linear-consensus``, ``hover``);
-* ``"residual-ppo"`` / ``"ppo"``: the shipped SB3 weights
-  (``residual_ppo.zip`` / ``ppo_scratch.zip``, see :func:`weights_path`);
+* a name of ``policies.sb3.LEARNED_POLICIES`` (``"residual-ppo"``, ``"ippo"``,
+  ``"ppo"``, their ``-seed1``/``-seed2``): the shipped SB3 weights (see
+  :func:`weights_path`);
 * a path to an SB3 PPO model file (``.zip``). A JSON file with the same stem
   beside it (``model.zip`` → ``model.json``) describes the model::
 
