@@ -143,9 +143,17 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
         f"{gains(SUITES['stress'])} lower mean RMS formation error than `default` on the "
         f"stress suite and {gains(['paper'])} on `paper`" in text
     )
+    # The learned-only baseline's final error on paper, per training seed, as a range (cm).
+    finals = [
+        100 * r["formation_error_rms_final"]["mean"]
+        for r in bench
+        if r["policy"] in SEED_GROUPS["ippo"] and r["scenario"] == "paper"
+    ]
+    assert len(finals) == 3
+    assert f"within 5 cm on `paper` ({min(finals):.1f}-{max(finals):.1f} cm)" in text
     cold = {
         p.stem: json.loads(p.read_text("utf-8"))["cold_start"]["first_step_s"]
         for p in RESULTS.glob("bench_*.json")
     }
-    assert f"took {cold['bench_avx512']:.1f} s on two quiet cores (AVX-512)" in readme
+    assert f"took {cold['bench_avx512']:.1f} s on two cores (AVX-512)" in readme
     assert f"and {cold['bench_avx2']:.1f} s\ncompiled for AVX2" in readme
