@@ -44,7 +44,7 @@ from ..policies.analytic import _core, check_gate_radius
 from ..task.actions import as_real_array
 
 
-def check_hold(hold: Any, what: str) -> int:
+def _check_hold(hold: Any, what: str) -> int:
     """``hold`` as an int >= 1, or a ValueError naming ``what``."""
     if isinstance(hold, bool) or not isinstance(hold, int | np.integer) or hold < 1:
         raise ValueError(f"{what}={hold!r}: must be an int >= 1 (control periods)")
@@ -75,8 +75,11 @@ class HoldVecEnv(VecEnvWrapper):
     docstring says. Subclasses change what one env step sends (``_env_step``).
     """
 
+    # How the error messages name the learner's actions and the hold.
+    _what, _hold_name = "actions", "hold"
+
     def __init__(self, venv: Any, hold: int = 1) -> None:
-        self.hold = check_hold(hold, "hold")
+        self.hold = _check_hold(hold, self._hold_name)
         self._held: np.ndarray | None = None
         super().__init__(venv)
         self._obs: np.ndarray | None = None
@@ -90,8 +93,6 @@ class HoldVecEnv(VecEnvWrapper):
             raise RuntimeError("step() called before reset(): reset() has not been called yet")
         shape = self._obs.shape[:1] + self.action_space.shape
         self._held = _finite_float32(actions, self._what, shape)
-
-    _what = "actions"
 
     def _env_step(self, action: np.ndarray) -> tuple[Any, ...]:
         self.venv.step_async(action)
@@ -119,7 +120,7 @@ class HoldVecEnv(VecEnvWrapper):
 class ResidualVecEnv(HoldVecEnv):
     """Residual-action wrapper over :class:`~quadformation.envs.sb3.FormationSB3VecEnv`."""
 
-    _what = "residual actions"
+    _what, _hold_name = "residual actions", "residual hold"
 
     def __init__(
         self,
@@ -136,7 +137,7 @@ class ResidualVecEnv(HoldVecEnv):
         if not (np.isfinite(penalty) and penalty >= 0):
             raise ValueError(f"residual penalty={penalty!r}: must be finite and >= 0")
         self.penalty = float(penalty)
-        super().__init__(venv, check_hold(hold, "residual hold"))
+        super().__init__(venv, hold)
         self.scale = float(scale)
         self.base = base
         self.expert = make_policy(base, venv)

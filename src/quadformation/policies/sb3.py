@@ -28,10 +28,12 @@ LEARNED_POLICIES = {
     "ippo-seed1": "ippo_seed1.zip",
     "ippo-seed2": "ippo_seed2.zip",
 }
-#: The learned rows trained on several seeds: row name -> its models, one per seed.
+#: The learned rows trained on several seeds: row name -> its models, one per seed
+#: (the row is seed 0; its other seeds are the names ``<row>-seed<k>`` above).
 SEED_GROUPS = {
-    "residual-ppo": ("residual-ppo", "residual-ppo-seed1", "residual-ppo-seed2"),
-    "ippo": ("ippo", "ippo-seed1", "ippo-seed2"),
+    row: (row, *others)
+    for row in LEARNED_POLICIES
+    if (others := tuple(n for n in LEARNED_POLICIES if n.startswith(f"{row}-seed")))
 }
 TRAINING_COMMAND = "python baselines/train_residual.py"
 MODEL_KINDS = ("residual", "policy")
@@ -195,7 +197,6 @@ def read_model_metadata(path: str | Path) -> dict[str, Any]:
             raise ValueError(
                 f"model metadata {str(meta_path)!r}: scale={scale!r}, expected a number > 0"
             )
-    if kind == "residual":
         check_gate_radius(
             meta.get("gate_radius"), f"model metadata {str(meta_path)!r}: gate_radius"
         )

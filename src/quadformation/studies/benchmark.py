@@ -17,8 +17,8 @@ Policies
 
 * a name of :data:`quadformation.policies.POLICIES` (``expert``,
   ``expert-no-observer``, ``linear-consensus``, ``hover``);
-* a name of ``policies.sb3.LEARNED_POLICIES`` (``"residual-ppo"``, ``"ippo"``,
-  ``"ppo"``, their ``-seed1``/``-seed2``): the shipped SB3 weights (see
+* a name of ``policies.sb3.LEARNED_POLICIES`` (``"residual-ppo"`` and ``"ippo"``
+  with their ``-seed1``/``-seed2``, and ``"ppo"``): the shipped SB3 weights (see
   :func:`weights_path`);
 * a path to an SB3 PPO model file (``.zip``). A JSON file with the same stem
   beside it (``model.zip`` → ``model.json``) describes the model::
