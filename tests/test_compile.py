@@ -97,7 +97,7 @@ _ROW_LOOPS = (
     {"_pack"},
     {"_attitude_errors"},
     {"_powers"},
-    {"_axis_torque", "_advance_block"},
+    {"_axis_torque", "_torques"},
     {"_plant_rows"},
     {"_unpack"},
 )

@@ -4,7 +4,7 @@
 numba kernel, on blocks of agent rows, with ``_vmath``'s polynomial sin/cos/pow
 and FMA contraction. The reference below is one agent, one control period, in
 plain Python loops, in the order ``world``'s module docstring and ``_pack`` /
-``_advance_block`` / ``_plant_rows`` / ``_unpack`` document:
+``_step_blocks`` / ``_plant_rows`` / ``_unpack`` document:
 
 * per period: (26) (``laws.thrust_and_attitude``, with ``laws.heading``'s tilt
   cone) from the command u; in acceleration mode the inner loop's start rule (a

@@ -240,6 +240,16 @@ def differentiate(
     """
     if source == DERIV_LEVANT:
         return levant_step(z0, z1, z2, f, lipschitz, h)
+    return differentiate_without_levant(z0, z1, z2, f, source, lipschitz, omega, h)
+
+
+@inlined
+def differentiate_without_levant(
+    z0: float, z1: float, z2: float, f: float, source: int, lipschitz: float, omega: float, h: float
+) -> tuple[float, float, float]:
+    """:func:`differentiate` for a source other than Levant's (``lipschitz`` unused),
+    for the world kernel's copies that never run it: they then do not compile
+    Levant's differentiator and its power (about 0.7 s of a first compile)."""
     if source == DERIV_LINEAR:
         return linear_step(z0, z1, z2, f, omega, h)
     return z0, 0.0, 0.0

@@ -14,7 +14,7 @@ at the physics step. Three ways of applying a command (``MODES``):
 * ``"thrust_torque"``: the command is ``(T, τ1, τ2, τ3)`` applied directly.
 
 Adding a mode touches every place that branches on it: ``_modes.Mode`` (with
-``MODES`` and ``COMMAND_DIM``); ``_pack`` (command → thrust and Φ_d), ``_advance_block``,
+``MODES`` and ``COMMAND_DIM``); ``_pack`` (command → thrust and Φ_d), ``_torques``,
 ``_row_state``, ``_plant_rows`` and ``_unpack`` (each compiled per mode through
 ``_variant`` / ``step_kernel``); ``hover_command``; ``actions.ActionScale``
 (the action box); ``task.core.world_mode`` (the env's action_mode and
@@ -425,16 +425,16 @@ def _axis_torque(
 
 
 @njit(cache=True, inline="always")
-def _attitude_errors(BLOCK, w, deriv, lip, omega, h):
+def _attitude_errors(BLOCK, w, differentiate, deriv, lip, omega, h):
     """Acceleration mode, first part of a substep: each axis's differentiator of Φ_d
-    advanced, and (32)'s two arguments of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``."""
+    advanced (``differentiate``: ``laws.differentiate``, or in a copy that never
+    runs Levant's ``laws.differentiate_without_levant``), and (32)'s two arguments
+    of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``."""
     for r in range(BLOCK):
         for k in range(3):
             zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
             ang_d = w[(_ANG + k) * BLOCK + r]
-            z = laws.differentiate(
-                w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, deriv, lip, omega, h
-            )
+            z = differentiate(w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, deriv, lip, omega, h)
             w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK] = z[0], z[1], z[2]
             w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
             w[(_SIG + 3 + k) * BLOCK + r] = z[1] - w[(_X + 9 + k) * BLOCK + r]
@@ -465,24 +465,17 @@ def _powers(BLOCK, w, beta1, beta2, three_quarters):
 
 
 @njit(cache=True, inline="always")
-def _advance_block(
-    BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2, three_quarters, rho1, rho2, deriv,
-    lip, omega, use_obs, enforce, tau_max,
+def _torques(
+    BLOCK, w, mode, h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max,
 ):  # fmt: skip
-    """One substep of every row of a block: inner loop, limits, observer, plant.
+    """A substep's loop over a block's rows for the torques, limits and observers
+    (:func:`_axis_torque`) and each row's RK4 turn bound; returns how many rows turn
+    by more than ``_vmath.SMALL_TURN`` (flagged in ``_FAR``).
 
-    The stage-time disturbances are in ``w``'s ``_DIST`` fields. Straight-line
-    code over one row (its branches can become selects), with a constant trip
-    count, so LLVM can vectorise the loop over the rows (see ``BLOCK``). In
-    acceleration mode the differentiators and (32)'s powers come first, in loops
-    of their own; then a loop over the rows for the torques, limits and observers;
-    then the plant (:func:`_plant_rows`), its RK4 stages' trigonometry by
-    ``_vmath.turned`` (about a third of the cost of ``sincos``) for each row whose
-    ``dynamics.stage_turns`` are small, by ``sincos`` for the others.
+    Straight-line code over one row (its branches can become selects), with a
+    constant trip count, so LLVM can vectorise the loop over the rows (see
+    ``BLOCK``).
     """
-    if mode == MODE_ACCEL:
-        _attitude_errors(BLOCK, w, deriv, lip, omega, h)
-        _powers(BLOCK, w, beta1, beta2, three_quarters)
     far = 0  # rows whose RK4 stages turn by more than _vmath.SMALL_TURN (an integer sum:
     # a float one would have to keep its order, and keep the loop scalar)
     for r in range(BLOCK):  # the torques, limits and observers
@@ -551,15 +544,7 @@ def _advance_block(
         small = (turn[0] <= vm.SMALL_TURN) & (turn[1] <= vm.SMALL_TURN) & (turn[2] <= vm.SMALL_TURN)
         w[_FAR * BLOCK + r] = 0.0 if small else 1.0  # NaN is not small
         far += 0 if small else 1
-    # Each row's RK4 stages take their trigonometry by _vmath.turned where its own
-    # turns are small, by sincos otherwise: a row's result never depends on the
-    # other rows of its block (a batch's env steps as the same env alone). The
-    # turned copy of the row loop alone where no row of the block needs sincos,
-    # as good as always; else both copies and a choice per row.
-    if far == 0:  # a constant argument each: two copies of the loop, chosen per block
-        _plant_rows(BLOCK, w, mode, g, h, integrator, False)
-    else:
-        _plant_rows(BLOCK, w, mode, g, h, integrator, True)
+    return far
 
 
 @njit(cache=True, inline="always")
@@ -609,6 +594,12 @@ def _plant_rows(BLOCK, w, mode, g, h, integrator, mixed):
     """The plant's substep for every row of a block, with the torques of the row loop
     before (``_WU``): ``dynamics.substep`` with ``near=True``, and where ``mixed``
     also with ``near=False``, taken for the rows flagged in ``_FAR``."""
+    # numba types a constant argument (True) as a literal and compiles the callee
+    # once per value; a comparison's result is a plain bool, so dynamics.substep
+    # compiles once (about 0.5 s of a first compile), and LLVM still folds the flag
+    # where it inlines substep.
+    near = BLOCK > 0  # True
+    far = not near
     for r in range(BLOCK):
         y = _row_state(BLOCK, w, r, mode)
         axis = dynamics.thrust_direction(y[6], y[7], y[8])
@@ -621,11 +612,11 @@ def _plant_rows(BLOCK, w, mode, g, h, integrator, mixed):
         wu = (w[(_WU + 0) * BLOCK + r], w[(_WU + 1) * BLOCK + r], w[(_WU + 2) * BLOCK + r])
         d0, d_mid = _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1)
         d_end = _dist_at(BLOCK, w, r, 2)
-        y_new = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, True)
+        y_new = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, near)
         for k in range(STATE_DIM):
             w[(_X + k) * BLOCK + r] = y_new[k]
         if mixed:
-            y_far = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, False)
+            y_far = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, far)
             if w[_FAR * BLOCK + r] > 0.0:
                 for k in range(STATE_DIM):
                     w[(_X + k) * BLOCK + r] = y_far[k]
@@ -683,6 +674,7 @@ def _unpack(
 _MODE = MODE_ACCEL
 _LEVANT = False
 _BETA1_THREE_QUARTERS = True
+_DIFFERENTIATE = laws.differentiate_without_levant  # laws.differentiate where _LEVANT
 
 
 def _step_blocks(
@@ -726,17 +718,34 @@ def _step_blocks(
             psi_d, head, t_min, t_max, enforce,
         )  # fmt: skip
         for s in range(n_sub):
+            # One substep of every row of the block: the stage-time disturbances, the
+            # inner loop, limits and observers, then the plant. Each piece is a loop
+            # over the rows of its own, inlined here, not through a function that
+            # holds them all: numba copies an inlined function's whole IR at its call
+            # site, and the copy of one that held the rest took about 2 s of the
+            # first compile (docs/performance.md).
             # In w, so the block loop touches one array at constant offsets (no
             # runtime alias checks in the way of SIMD).
             _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at)
             # The mode, Levant or not and β1 = 3/4 or not are fixed at compile time:
             # LLVM vectorises a loop by computing both sides of its branches, so a
             # runtime choice paid for every mode's work, and for Levant's three
-            # powers, on every row.
-            _advance_block(
-                BLOCK, w, mode, g, h, integrator, a_p, a_d, beta1, beta2,
-                _BETA1_THREE_QUARTERS, rho1, rho2, deriv, lip, omega, use_obs, enforce, tau_max,
-            )  # fmt: skip
+            # powers, on every row. In acceleration mode the differentiators and
+            # (32)'s powers come first, in loops of their own.
+            if mode == MODE_ACCEL:
+                _attitude_errors(BLOCK, w, _DIFFERENTIATE, deriv, lip, omega, h)
+                _powers(BLOCK, w, beta1, beta2, _BETA1_THREE_QUARTERS)
+            far = _torques(BLOCK, w, mode, h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max)
+            # The plant (_plant_rows): each row's RK4 stages take their trigonometry
+            # by _vmath.turned where its own turns are small, by sincos otherwise
+            # (about three times the cost): a row's result never depends on the
+            # other rows of its block (a batch's env steps as the same env alone).
+            # The turned copy of the row loop alone where no row of the block needs
+            # sincos, as good as always; else both copies and a choice per row.
+            if far == 0:  # a constant argument each: two copies of the loop, chosen per block
+                _plant_rows(BLOCK, w, mode, g, h, integrator, False)
+            else:
+                _plant_rows(BLOCK, w, mode, g, h, integrator, True)
         _unpack(
             BLOCK, w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att,
             applied, peak, saturated,
@@ -793,6 +802,7 @@ _BLOCKS = {
             _MODE=mode,
             _LEVANT=levant,
             _BETA1_THREE_QUARTERS=three_quarters,
+            _DIFFERENTIATE=laws.differentiate if levant else laws.differentiate_without_levant,
             BLOCK=size,
         )
     )
