@@ -17,7 +17,7 @@ HERE = Path(__file__).resolve().parent
 #: The shipped models whose logs are drawn (baselines/weights/<name>/progress.csv).
 MODELS = (
     "residual_ppo", "residual_ppo_seed1", "residual_ppo_seed2",
-    "ippo", "ippo_seed1", "ippo_seed2", "ppo_scratch",
+    "ippo", "ippo_seed1", "ippo_seed2", "ppo_scratch", "ppo_scratch_seed1", "ppo_scratch_seed2",
 )  # fmt: skip
 #: train_residual.py's EpisodeErrors column: E_f on the last step of the episodes that ended.
 ERROR = "rollout/ep_final_formation_error"

@@ -769,6 +769,7 @@ _LIVE = {
     "<!-- live:heldout-seeds -->": lambda: benchmark_results_table("heldout", True),
     "<!-- live:residual-selection -->": lambda: benchmark_results_table("residual_selection"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
+    "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
             lambda name=name: reproduction_table(name)

@@ -23,7 +23,9 @@ LEARNED_POLICIES = {
     "residual-ppo": "residual_ppo.zip",  # training seed 0
     "residual-ppo-seed1": "residual_ppo_seed1.zip",
     "residual-ppo-seed2": "residual_ppo_seed2.zip",
-    "ppo": "ppo_scratch.zip",
+    "ppo": "ppo_scratch.zip",  # from scratch on the raw observation, training seed 0
+    "ppo-seed1": "ppo_scratch_seed1.zip",
+    "ppo-seed2": "ppo_scratch_seed2.zip",
     "ippo": "ippo.zip",  # learned-only, training seed 0
     "ippo-seed1": "ippo_seed1.zip",
     "ippo-seed2": "ippo_seed2.zip",
