@@ -270,7 +270,7 @@ if not COMPILE_LOG.handlers:
 
 # About how long a large kernel's first compile takes on two quiet cores, for the notice
 # (docs/performance.md has the measurements).
-_LARGE_KERNELS = ("_kernel_", "_expert_kernel")
+_LARGE_KERNELS = ("_kernel_", "_step_blocks_", "_expert_kernel")
 _NOTICE = (
     "quadformation: compiling {what} for this CPU ({cpu}, {bits}-bit vectors), about "
     "10-30 s; once per machine, then cached ({cache}). Other kernels compile on their "
@@ -281,8 +281,12 @@ _NOTICE = (
 def _describe(name: str) -> str:
     """A kernel's name for the notice: ``_kernel_acceleration_levant_parallel`` is the
     threaded step kernel of acceleration mode with Levant's differentiator."""
-    if name.startswith("_kernel_"):
-        variant, threads = name[len("_kernel_") :].rsplit("_", 1)
+    # The threaded kernel is _kernel_<variant>_parallel; the serial one runs the block
+    # code _step_blocks_<variant>_serial itself (world._SerialKernel).
+    if name.startswith(("_kernel_", "_step_blocks_")):
+        variant, threads = (
+            name.removeprefix("_kernel_").removeprefix("_step_blocks_").rsplit("_", 1)
+        )
         size = "threaded, for 64 envs or more" if threads == "parallel" else "one env"
         variant, other_beta = variant.removesuffix("_any_beta1"), variant.endswith("_any_beta1")
         beta = ", a β1 other than 3/4" if other_beta else ""

@@ -756,6 +756,8 @@ def _kernel(
     x, t, ctrl, cmd, params, g, h, n_sub, integrator, att_torque, pb, ps, pt, ab, as_, at,
     gains, limits, u_real, lumped_pos, lumped_att, applied, peak, saturated,
 ):  # fmt: skip
+    """The threaded kernel: runs of blocks in parallel (``prange``), then each env's
+    time; the serial kernel is :class:`_SerialKernel`."""
     nb, na = x.shape[0], x.shape[1]
     n_blocks = (nb * na + BLOCK - 1) // BLOCK
     n_runs = min(n_blocks, RUNS)
@@ -779,7 +781,8 @@ def _kernel(
 # mode with and without Levant's differentiator, the only mode that runs one, and
 # for β1 = 3/4 or another) and
 # block size (BLOCK for the serial kernel, THREADED_BLOCK for the threaded one);
-# one kernel per variant and threading. numba compiles each on its first call,
+# one kernel per variant and threading (the serial one is _SerialKernel, the
+# threaded one a compiled _kernel). numba compiles each on its first call,
 # about 10 s for a block copy, so a process compiles the row loops it uses: with
 # the defaults (acceleration, derivative source "none"), one for batches below
 # PARALLEL_BATCH envs and one for larger batches.
@@ -798,7 +801,7 @@ _BLOCKS = {
     (variant, threaded): njit(cache=True, error_model="numpy", fastmath={"contract"})(
         specialised(
             _step_blocks,
-            f"_step_blocks_{variant}_{size}",
+            f"_step_blocks_{variant}_{'parallel' if threaded else 'serial'}",
             _MODE=mode,
             _LEVANT=levant,
             _BETA1_THREE_QUARTERS=three_quarters,
@@ -809,18 +812,41 @@ _BLOCKS = {
     for variant, (mode, levant, three_quarters) in _VARIANTS.items()
     for threaded, size in ((False, BLOCK), (True, THREADED_BLOCK))
 }
-_KERNELS = {
-    (variant, threaded): njit(cache=True, parallel=threaded, error_model="numpy")(
+
+
+class _SerialKernel:
+    """The serial kernel: a variant's block code (``BLOCK`` rows a block) over every
+    block of the batch in one run, then each env's time, from Python.
+
+    Not a compiled ``_kernel`` as the threaded one is: numba links a callee's code
+    into its caller and generates its machine code again there, and for the block
+    code that second copy cost about 1.3 s of the first env step's compile. A
+    threaded kernel needs ``prange`` around the block code; a serial one only the
+    loop over the blocks, which the block code already is. Same arguments
+    (:func:`kernel_args`) and the same results, bit for bit."""
+
+    def __init__(self, blocks: Any) -> None:
+        self.blocks = blocks
+
+    def __call__(self, x: FloatArray, t: FloatArray, *rest: Any) -> None:
+        n_blocks = (x.shape[0] * x.shape[1] + BLOCK - 1) // BLOCK
+        self.blocks(0, n_blocks, x, t, *rest)
+        h, n_sub = rest[4], rest[5]
+        t += n_sub * h  # as _kernel: each env's time, one product and one sum
+
+
+_KERNELS: dict[tuple[str, bool], Any] = {
+    (variant, True): njit(cache=True, parallel=True, error_model="numpy")(
         specialised(
             _kernel,
-            f"_kernel_{variant}_{'parallel' if threaded else 'serial'}",
-            _step_blocks=_BLOCKS[variant, threaded],
-            BLOCK=THREADED_BLOCK if threaded else BLOCK,
+            f"_kernel_{variant}_parallel",
+            _step_blocks=_BLOCKS[variant, True],
+            BLOCK=THREADED_BLOCK,
         )
     )
     for variant in _VARIANTS
-    for threaded in (False, True)
 }
+_KERNELS.update({(variant, False): _SerialKernel(_BLOCKS[variant, False]) for variant in _VARIANTS})
 
 
 def _variant(mode: str, gains: FloatArray) -> str:
