@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from numba import njit
 from numba.core.dispatcher import Dispatcher
 
 from quadformation import _vmath, load_scenario
@@ -158,9 +159,9 @@ def test_the_reference_runs_no_compiled_code() -> None:
         walk(fn)
     for fn in (derivative, thrust_direction, channel_value):
         walk(fn)
-    assert thrust_direction(0.1, -0.2, 0.3) == pytest.approx(
-        dynamics.thrust_direction(0.1, -0.2, 0.3), abs=1e-15
-    )
+    # the compiled helper has no Python wrapper: called from a compiled function
+    compiled = njit(lambda a, b, c: dynamics.thrust_direction(a, b, c))
+    assert thrust_direction(0.1, -0.2, 0.3) == pytest.approx(compiled(0.1, -0.2, 0.3), abs=1e-15)
 
 
 def _axis_of(phi: float, theta: float, psi: float) -> np.ndarray:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 
 import quadformation as qf
 from quadformation import _packed
@@ -11,8 +12,11 @@ from quadformation.control import laws
 from quadformation.control.gains import PAPER
 
 M, G = 1.2, 9.81
-_thrust_and_attitude = laws.thrust_and_attitude.py_func
-_heading = laws.heading.py_func
+# The compiled laws (helpers have no Python entry point: called from compiled code).
+_thrust_and_attitude = njit(
+    lambda u_p, u_q, u_r, m, g, head: laws.thrust_and_attitude(u_p, u_q, u_r, m, g, head)
+)
+_heading = njit(lambda psi, tilt, pitch: laws.heading(psi, tilt, pitch))
 
 
 def _thrust_vector(u: tuple[float, float, float], formula: int, psi: float = 0.3) -> np.ndarray:

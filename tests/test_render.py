@@ -319,8 +319,11 @@ def test_cli_render_learned_policy(tmp_path):
 
 
 def test_thrust_axes_are_the_kernels_thrust_direction() -> None:
+    from numba import njit
+
     from quadformation.sim.dynamics import thrust_direction
 
+    kernels = njit(lambda a, b, c: thrust_direction(a, b, c))  # the helper, compiled
     att = np.random.default_rng(1).uniform(-3, 3, (20, 3))
-    want = np.array([thrust_direction.py_func(*a) for a in att])
+    want = np.array([kernels(*a) for a in att])
     np.testing.assert_allclose(thrust_axes(att), want, rtol=0, atol=1e-15)

@@ -27,6 +27,7 @@ from numba import njit
 from numba import types as nbtypes
 from numba.core import caching as numba_caching
 from numba.core import event as numba_event
+from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
 
@@ -146,7 +147,42 @@ if _PackageSourcesLocator not in numba_caching.CacheImpl._locator_classes:
 # (the step, the observation writer, the error pass).
 PARALLEL_BATCH = 64
 
-inlined = njit(cache=True, forceinline=True, fastmath={"contract"}, error_model="numpy")
+
+class CompiledOnly(CPUDispatcher):
+    """A numba dispatcher with no Python entry point: a helper that is only ever
+    called from compiled code, built without numba's CPython and C wrappers.
+
+    The wrappers (boxing the arguments and the tuple results) cost about 1.5 s of
+    the step kernel's first compile over its helpers
+    (docs/performance.md). Without a wrapper, numba would jump into the machine
+    code from Python and crash the process; a call from Python raises instead."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        raise TypeError(
+            f"{self.py_func.__module__}.{self.py_func.__qualname__} is a compiled helper "
+            "with no Python entry point: call it from a numba-compiled function "
+            "(e.g. njit(lambda *a: helper(*a))), or read its Python source as .py_func"
+        )
+
+
+def inlined(fn: Callable[..., Any]) -> CompiledOnly:
+    """How every scalar helper of the kernels is compiled (see above): cached, inlined
+    by LLVM, FMA contraction, numpy's error model, no Python entry point."""
+    helper = CompiledOnly(
+        fn,
+        targetoptions={
+            "nopython": True,
+            "forceinline": True,
+            "fastmath": {"contract"},
+            "error_model": "numpy",
+            "no_cpython_wrapper": True,
+            "no_cfunc_wrapper": True,
+        },
+    )
+    helper.enable_caching()
+    return helper
+
+
 # The decorator of a plain compiled function that calls the helpers (the block
 # code's copies add their own options to the same error model).
 calls_helpers = njit(cache=True, error_model="numpy")
