@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from numba import njit
 
 from quadformation._compile import TARGET_VECTOR_BITS, prefer_wide_vectors
@@ -36,6 +37,15 @@ def _axpy_wide(a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
 
 def _lanes(ir: str) -> set[int]:
     return {int(n) for n in re.findall(r"<(\d+) x double>", ir)}
+
+
+def test_a_helper_has_no_python_entry_point_and_says_how_to_call_it() -> None:
+    from quadformation.control import laws
+
+    with pytest.raises(TypeError, match=r"quadformation\.control\.laws\.sig is a compiled helper"):
+        laws.sig(4.0, 0.5)  # numba would jump into code built without a wrapper
+    assert njit(lambda x: laws.sig(x, 0.5))(4.0) == 2.0  # from compiled code: as always
+    assert laws.sig.targetoptions["no_cpython_wrapper"]  # the wrapper is really not built
 
 
 def test_prefer_wide_vectors_marks_only_its_caller_and_keeps_results() -> None:
