@@ -828,10 +828,12 @@ class _SerialKernel:
     def __init__(self, blocks: Any) -> None:
         self.blocks = blocks
 
-    def __call__(self, x: FloatArray, t: FloatArray, *rest: Any) -> None:
+    def __call__(
+        self, x: FloatArray, t: FloatArray, ctrl: FloatArray, cmd: FloatArray,
+        params: FloatArray, g: float, h: float, n_sub: int, *rest: Any,
+    ) -> None:  # fmt: skip
         n_blocks = (x.shape[0] * x.shape[1] + BLOCK - 1) // BLOCK
-        self.blocks(0, n_blocks, x, t, *rest)
-        h, n_sub = rest[4], rest[5]
+        self.blocks(0, n_blocks, x, t, ctrl, cmd, params, g, h, n_sub, *rest)
         t += n_sub * h  # as _kernel: each env's time, one product and one sum
 
 
