@@ -42,6 +42,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
+from quadformation.envs.integral import ErrorIntegralVecEnv
 from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
@@ -118,6 +119,15 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "formation) or 'mlp' (SB3's MlpPolicy on the whole observation); default:\n"
         "'error' for the residual, 'mlp' with --scratch",
     )
+    p.add_argument(
+        "--error-integral",
+        type=float,
+        default=0.0,
+        metavar="TAU",
+        help="with --scratch: append each agent's leaky error integral, leak time constant\n"
+        "TAU s (quadformation.task.integral), to the observation; the 'error' actor reads\n"
+        "it (default 0: none)",
+    )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
     p.add_argument("--tensorboard", action="store_true")
@@ -193,8 +203,13 @@ def main(argv: list[str] | None = None) -> int:
         error_scale=args.error_scale,
     )
     venv.seed(args.seed)
+    if not (0.0 <= args.error_integral < float("inf")):
+        raise SystemExit(f"--error-integral={args.error_integral}: must be finite and >= 0 (s)")
+    if args.error_integral and not args.scratch:
+        raise SystemExit("--error-integral applies with --scratch only (the expert reads raw obs)")
+    integral = args.error_integral > 0
     env = (
-        HoldVecEnv(venv, args.hold)
+        HoldVecEnv(ErrorIntegralVecEnv(venv, args.error_integral) if integral else venv, args.hold)
         if args.scratch
         else ResidualVecEnv(
             venv,
@@ -216,7 +231,9 @@ def main(argv: list[str] | None = None) -> int:
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
-        policy_kwargs = policy_kwargs_for(venv.core.layout, feedforward=args.scratch)
+        policy_kwargs = policy_kwargs_for(
+            venv.core.layout, feedforward=args.scratch, integral=integral
+        )
         policy = ErrorResidualPolicy
     model = PPO(
         policy,
@@ -270,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
         # The held-out suite this model was kept away from, as it stood (docs/benchmark.md).
         "heldout_hash": suite_hash("heldout"),
+        "error_integral": {"leak_seconds": args.error_integral} if integral else None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
@@ -284,6 +302,8 @@ def main(argv: list[str] | None = None) -> int:
         del meta["scale"]
         del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
+    if not integral:
+        del meta["error_integral"]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     print(f"saved {out} after {wall:.0f} s")
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -307,17 +308,10 @@ def test_shipped_weights_run_through_the_harness(tmp_path: Path) -> None:
     assert (tmp_path / "results.json").is_file()
 
 
-def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
-    tmp_path: Path,
-) -> None:
-    """``train_residual.py --scratch --policy error --hold N``: the learned-only
-    recipe end to end, at toy size; the JSON records what the loader needs and
-    the log has the error columns the training curves draw."""
-    import csv
+def _training_script() -> Any:
+    """``baselines/train_residual.py``, imported as a module."""
     import importlib.util
     import sys
-
-    from quadformation.policies.sb3 import load_sb3
 
     script = Path(__file__).resolve().parents[1] / "baselines" / "train_residual.py"
     spec = importlib.util.spec_from_file_location("train_residual", script)
@@ -325,6 +319,20 @@ def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
     train = importlib.util.module_from_spec(spec)
     sys.modules["train_residual"] = train
     spec.loader.exec_module(train)
+    return train
+
+
+def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
+    tmp_path: Path,
+) -> None:
+    """``train_residual.py --scratch --policy error --hold N``: the learned-only
+    recipe end to end, at toy size; the JSON records what the loader needs and
+    the log has the error columns the training curves draw."""
+    import csv
+
+    from quadformation.policies.sb3 import load_sb3
+
+    train = _training_script()
     out = tmp_path / "toy.zip"
     argv = [
         "--scratch", "--policy", "error", "--hold", "5", "--reward-shape", "bounded",
@@ -347,3 +355,33 @@ def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
     assert policy.hold == 5 and policy.expert is None
     obs = core.reset(seed=0).reshape(3, -1)
     assert policy.act(obs).shape == (3, 3)
+
+
+def test_the_training_script_trains_and_ships_a_model_that_reads_z(tmp_path: Path) -> None:
+    """``--error-integral TAU``: the actor reads z (its last 3 inputs), the JSON
+    records τ, and the loader rebuilds the integral from it."""
+    from quadformation.policies.learn import policy_kwargs_for
+    from quadformation.policies.sb3 import load_sb3
+
+    core = qf.make_vec_core("paper", num_envs=1)
+    size = core.layout.size
+    leader = policy_kwargs_for(core.layout, feedforward=True, integral=True)["indices"]["leader"]
+    assert leader[-3:] == [size, size + 1, size + 2]
+    train = _training_script()
+    out = tmp_path / "toy.zip"
+    argv = [
+        "--scratch", "--policy", "error", "--hold", "2", "--reward-shape", "bounded",
+        "--reward-mode", "local", "--num-envs", "2", "--episode-seconds", "0.3",
+        "--timesteps", "256", "--n-steps", "32", "--batch-size", "64", "--epochs", "1",
+        "--threads", "1", "--error-integral", "2.5", "--out", str(out),
+    ]  # fmt: skip
+    assert train.main(argv) == 0
+    meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
+    assert meta["error_integral"] == {"leak_seconds": 2.5}
+    policy = load_sb3(out, core, None)
+    assert policy.integral is not None and policy.integral.leak_seconds == 2.5
+    assert policy.model.observation_space.shape == (size + 3,)
+    with pytest.raises(SystemExit, match="--error-integral applies with --scratch only"):
+        train.main(["--error-integral", "5", "--out", str(tmp_path / "r.zip")])
+    with pytest.raises(SystemExit, match=r"--error-integral=-1.0: must be finite and >= 0"):
+        train.main(["--scratch", "--error-integral", "-1", "--out", str(tmp_path / "r.zip")])

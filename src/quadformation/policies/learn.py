@@ -26,6 +26,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
 from .. import _obs_layout as L
+from ..task.integral import WIDTH as INTEGRAL_WIDTH
 from ..task.observation import SLOT, ObsLayout
 
 
@@ -128,7 +129,10 @@ class ErrorResidualPolicy(ActorCriticPolicy):
 
 
 def policy_kwargs_for(
-    layout: ObsLayout, hidden: list[int] | None = None, feedforward: bool = False
+    layout: ObsLayout,
+    hidden: list[int] | None = None,
+    feedforward: bool = False,
+    integral: bool = False,
 ) -> dict[str, Any]:
     """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``.
 
@@ -136,11 +140,17 @@ def policy_kwargs_for(
     ``reference_accel`` entries), which a policy flying without the expert needs
     to follow a turning reference with no steady lag; its mean action is then 0
     where the errors and χ̈_d are all 0.
+
+    ``integral``: the observations carry the agent's error integral ``z`` after
+    them (:mod:`~quadformation.task.integral`), and the actor reads it too (an odd
+    input like the errors, so the mean action stays 0 where they and ``z`` are 0).
     """
     leader, errors, weights = error_indices(layout)
     if feedforward:
         ref = layout.parts()["reference_accel"]
         leader = [*range(ref.start, ref.stop), *leader]
+    if integral:
+        leader += [*range(layout.size, layout.size + INTEGRAL_WIDTH)]
     return {
         "indices": {"leader": leader, "errors": errors, "weights": weights},
         "hidden": list(hidden or [64, 64]),

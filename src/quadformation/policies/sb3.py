@@ -16,6 +16,8 @@ import numpy as np
 
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
+from ..task.integral import WIDTH as INTEGRAL_WIDTH
+from ..task.integral import ErrorIntegral, check_leak_seconds
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -97,6 +99,9 @@ class SB3Policy:
     scenario's); a residual is only meaningful on top of the base it learned.
     ``gate_radius`` (m): the residual's dead-zone (:func:`~.analytic.error_gate`,
     evaluated every step on the current observation); None: no gate.
+    ``leak_seconds``: π also reads each agent's leaky error integral
+    (:mod:`~quadformation.task.integral`, with that τ) after the observation,
+    updated at every step as in training; None: it does not.
     """
 
     def __init__(
@@ -109,6 +114,7 @@ class SB3Policy:
         seen: int | None = None,
         base_gains: Gains | None = None,
         gate_radius: float | None = None,
+        leak_seconds: float | None = None,
     ) -> None:
         self.model = model
         self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
@@ -120,29 +126,48 @@ class SB3Policy:
         self.expert = ExpertPolicy(core, base_gains) if scale is not None else None
         self._pi: np.ndarray | None = None
         self._age = np.zeros(core.batch * core.n_agents, dtype=np.int64)
+        self.integral = (
+            None
+            if leak_seconds is None
+            else ErrorIntegral(
+                core.layout,
+                core.batch * core.n_agents,
+                core.scenario.time.control_period,
+                leak_seconds,
+            )
+        )
 
     def reset(self, rows: np.ndarray | None = None) -> None:
-        """Clear the expert's observer state (residual models) and the held π."""
+        """Clear the expert's observer state (residual models), the held π and
+        the error integral."""
         if self.expert is not None:
             self.expert.reset(rows)
         self._age[slice(None) if rows is None else rows] = 0
+        if self.integral is not None:
+            self.integral.reset(rows)
 
-    def _policy(self, obs: np.ndarray) -> np.ndarray:
+    def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         if self.seen is not None:
             obs = obs[:, : self.seen]
+        if self.integral is not None:
+            obs = self.integral.append(obs, rows)
         seen = obs if self.normalizer is None else self.normalizer(obs)
         pi, _ = self.model.predict(seen, deterministic=True)
         return np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
+        if self.integral is not None:
+            # z = 0 on an episode's first step, then one update per control period.
+            self.integral.update(obs)
+            self.integral.z[self._age == 0] = 0.0
         if self.hold == 1 or self._pi is None or self._pi.shape[0] != obs.shape[0]:
             self._pi = self._policy(obs)
             self._age = np.zeros(obs.shape[0], dtype=np.int64)
         else:
             due = np.flatnonzero(self._age % self.hold == 0)
             if due.size:
-                self._pi[due] = self._policy(obs[due])
+                self._pi[due] = self._policy(obs[due], due)
         self._age += 1
         pi = self._pi
         if self.expert is None:
@@ -228,26 +253,35 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         model = PPO.load(str(path), device="cpu")
         if cache is not None:
             cache[path] = model
-    shape = tuple(model.observation_space.shape)
+    where = f"model metadata {str(path.with_suffix('.json'))!r}"
+    spec = meta.get("error_integral")
+    leak = None
+    if spec is not None:
+        if not isinstance(spec, Mapping):
+            raise ValueError(f"{where}: error_integral={spec!r}, expected an object")
+        leak = check_leak_seconds(spec.get("leak_seconds"), f"{where}: error_integral.leak_seconds")
+    full = tuple(model.observation_space.shape)
+    extra = INTEGRAL_WIDTH if leak is not None else 0  # π reads z after the observation
+    shape = (full[0] - extra,) if len(full) == 1 else full
     lay = core.layout
     # A model trained without [comms] reads a comms scenario's observation without
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
     if shape != (core.layout.size,) and seen is None:
         raise ValueError(
-            f"model {str(path)!r} expects observations of shape {shape}; scenario "
-            f"{core.scenario.name!r} gives ({core.layout.size},) (another max in-degree "
-            "or action mode)"
+            f"model {str(path)!r} expects observations of shape {full}"
+            + (f" ({shape[0]} + the error integral's {extra})" if extra else "")
+            + f"; scenario {core.scenario.name!r} gives ({core.layout.size},) (another max "
+            "in-degree or action mode)"
         )
     scale = float(meta["scale"]) if meta["kind"] == "residual" else None
     norm = meta.get("observation_normalization")
     if norm is not None:
-        norm = ObservationNormalizer.from_metadata(
-            norm, shape[0], f"model metadata {str(path.with_suffix('.json'))!r}"
-        )
+        norm = ObservationNormalizer.from_metadata(norm, full[0], where)
     base = meta.get("base_gains")  # weights trained before 0.2 name fast_attitude here
     base_gains = (
         None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
     )
     gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
-    return SB3Policy(model, core, scale, norm, int(meta.get("hold", 1)), seen, base_gains, gate)
+    hold = int(meta.get("hold", 1))
+    return SB3Policy(model, core, scale, norm, hold, seen, base_gains, gate, leak)
