@@ -770,6 +770,10 @@ _LIVE = {
     "<!-- live:residual-selection -->": lambda: benchmark_results_table("residual_selection"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
+    "<!-- live:ippo-integral-validation -->": lambda: benchmark_results_table(
+        "ippo_integral_validation"
+    ),
+    "<!-- live:ippo-leak-validation -->": lambda: benchmark_results_table("ippo_leak_validation"),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
             lambda name=name: reproduction_table(name)
