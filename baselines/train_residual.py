@@ -42,7 +42,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
-from quadformation.envs.integral import ErrorIntegralVecEnv
+from quadformation.envs.memory import MemoryVecEnv
 from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
@@ -125,8 +125,16 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         default=0.0,
         metavar="TAU",
         help="with --scratch: append each agent's leaky error integral, leak time constant\n"
-        "TAU s (quadformation.task.integral), to the observation; the 'error' actor reads\n"
+        "TAU s (quadformation.task.memory), to the observation; the 'error' actor reads\n"
         "it (default 0: none)",
+    )
+    p.add_argument(
+        "--disturbance-estimate",
+        type=float,
+        default=0.0,
+        metavar="TAU_D",
+        help="with --scratch: append each agent's disturbance estimate, filter time\n"
+        "constant TAU_D s (quadformation.task.memory), after it (default 0: none)",
     )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
@@ -203,13 +211,23 @@ def main(argv: list[str] | None = None) -> int:
         error_scale=args.error_scale,
     )
     venv.seed(args.seed)
-    if not (0.0 <= args.error_integral < float("inf")):
-        raise SystemExit(f"--error-integral={args.error_integral}: must be finite and >= 0 (s)")
-    if args.error_integral and not args.scratch:
-        raise SystemExit("--error-integral applies with --scratch only (the expert reads raw obs)")
-    integral = args.error_integral > 0
+    for flag, value in (
+        ("--error-integral", args.error_integral),
+        ("--disturbance-estimate", args.disturbance_estimate),
+    ):
+        if not (0.0 <= value < float("inf")):
+            raise SystemExit(f"{flag}={value}: must be finite and >= 0 (s)")
+        if value and not args.scratch:
+            raise SystemExit(f"{flag} applies with --scratch only (the expert reads raw obs)")
+    leak, tau_d = args.error_integral or None, args.disturbance_estimate or None
+    memory = leak is not None or tau_d is not None
+    if memory:
+        venv_in = MemoryVecEnv(venv, leak, tau_d)
+        width = venv_in.memory.width
+    else:
+        venv_in, width = venv, 0
     env = (
-        HoldVecEnv(ErrorIntegralVecEnv(venv, args.error_integral) if integral else venv, args.hold)
+        HoldVecEnv(venv_in, args.hold)
         if args.scratch
         else ResidualVecEnv(
             venv,
@@ -231,9 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
-        policy_kwargs = policy_kwargs_for(
-            venv.core.layout, feedforward=args.scratch, integral=integral
-        )
+        policy_kwargs = policy_kwargs_for(venv.core.layout, feedforward=args.scratch, memory=width)
         policy = ErrorResidualPolicy
     model = PPO(
         policy,
@@ -287,7 +303,8 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python baselines/train_residual.py " + " ".join(sys.argv[1:]),
         # The held-out suite this model was kept away from, as it stood (docs/benchmark.md).
         "heldout_hash": suite_hash("heldout"),
-        "error_integral": {"leak_seconds": args.error_integral} if integral else None,
+        "error_integral": None if leak is None else {"leak_seconds": leak},
+        "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
@@ -302,8 +319,9 @@ def main(argv: list[str] | None = None) -> int:
         del meta["scale"]
         del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
-    if not integral:
-        del meta["error_integral"]
+    for entry in ("error_integral", "disturbance_estimate"):
+        if meta[entry] is None:
+            del meta[entry]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
     print(f"saved {out} after {wall:.0f} s")
     return 0

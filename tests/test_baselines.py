@@ -357,31 +357,37 @@ def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(
     assert policy.act(obs).shape == (3, 3)
 
 
-def test_the_training_script_trains_and_ships_a_model_that_reads_z(tmp_path: Path) -> None:
-    """``--error-integral TAU``: the actor reads z (its last 3 inputs), the JSON
-    records τ, and the loader rebuilds the integral from it."""
+def test_the_training_script_ships_a_model_that_reads_its_memory(tmp_path: Path) -> None:
+    """``--error-integral TAU --disturbance-estimate TAU_D``: the actor reads both
+    features (its last 6 inputs), the JSON records them, and the loader rebuilds
+    them from it."""
     from quadformation.policies.learn import policy_kwargs_for
     from quadformation.policies.sb3 import load_sb3
 
     core = qf.make_vec_core("paper", num_envs=1)
     size = core.layout.size
-    leader = policy_kwargs_for(core.layout, feedforward=True, integral=True)["indices"]["leader"]
-    assert leader[-3:] == [size, size + 1, size + 2]
+    leader = policy_kwargs_for(core.layout, feedforward=True, memory=6)["indices"]["leader"]
+    assert leader[-6:] == [*range(size, size + 6)]
     train = _training_script()
     out = tmp_path / "toy.zip"
     argv = [
         "--scratch", "--policy", "error", "--hold", "2", "--reward-shape", "bounded",
         "--reward-mode", "local", "--num-envs", "2", "--episode-seconds", "0.3",
         "--timesteps", "256", "--n-steps", "32", "--batch-size", "64", "--epochs", "1",
-        "--threads", "1", "--error-integral", "2.5", "--out", str(out),
+        "--threads", "1", "--error-integral", "2.5", "--disturbance-estimate", "0.5",
+        "--out", str(out),
     ]  # fmt: skip
     assert train.main(argv) == 0
     meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
     assert meta["error_integral"] == {"leak_seconds": 2.5}
+    assert meta["disturbance_estimate"] == {"filter_seconds": 0.5}
     policy = load_sb3(out, core, None)
-    assert policy.integral is not None and policy.integral.leak_seconds == 2.5
-    assert policy.model.observation_space.shape == (size + 3,)
+    assert policy.memory is not None
+    assert [type(f).__name__ for f in policy.memory.features] == [
+        "ErrorIntegral", "DisturbanceEstimate"
+    ]  # fmt: skip
+    assert policy.model.observation_space.shape == (size + 6,)
     with pytest.raises(SystemExit, match="--error-integral applies with --scratch only"):
         train.main(["--error-integral", "5", "--out", str(tmp_path / "r.zip")])
-    with pytest.raises(SystemExit, match=r"--error-integral=-1.0: must be finite and >= 0"):
-        train.main(["--scratch", "--error-integral", "-1", "--out", str(tmp_path / "r.zip")])
+    with pytest.raises(SystemExit, match=r"--disturbance-estimate=-1.0: must be finite and >= 0"):
+        train.main(["--scratch", "--disturbance-estimate", "-1", "--out", str(tmp_path / "r.zip")])

@@ -26,7 +26,6 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
 from .. import _obs_layout as L
-from ..task.integral import WIDTH as INTEGRAL_WIDTH
 from ..task.observation import SLOT, ObsLayout
 
 
@@ -132,7 +131,7 @@ def policy_kwargs_for(
     layout: ObsLayout,
     hidden: list[int] | None = None,
     feedforward: bool = False,
-    integral: bool = False,
+    memory: int = 0,
 ) -> dict[str, Any]:
     """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``.
 
@@ -141,16 +140,16 @@ def policy_kwargs_for(
     to follow a turning reference with no steady lag; its mean action is then 0
     where the errors and χ̈_d are all 0.
 
-    ``integral``: the observations carry the agent's error integral ``z`` after
-    them (:mod:`~quadformation.task.integral`), and the actor reads it too (an odd
-    input like the errors, so the mean action stays 0 where they and ``z`` are 0).
+    ``memory``: the number of memory entries after the observation
+    (:mod:`~quadformation.task.memory`: 3 per feature), which the actor reads too
+    (odd inputs like the errors, so the mean action stays 0 where they and the
+    features are 0).
     """
     leader, errors, weights = error_indices(layout)
     if feedforward:
         ref = layout.parts()["reference_accel"]
         leader = [*range(ref.start, ref.stop), *leader]
-    if integral:
-        leader += [*range(layout.size, layout.size + INTEGRAL_WIDTH)]
+    leader += [*range(layout.size, layout.size + memory)]
     return {
         "indices": {"leader": leader, "errors": errors, "weights": weights},
         "hidden": list(hidden or [64, 64]),

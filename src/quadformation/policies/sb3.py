@@ -16,8 +16,7 @@ import numpy as np
 
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
-from ..task.integral import WIDTH as INTEGRAL_WIDTH
-from ..task.integral import ErrorIntegral, check_leak_seconds
+from ..task.memory import Memory, check_seconds
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -99,9 +98,10 @@ class SB3Policy:
     scenario's); a residual is only meaningful on top of the base it learned.
     ``gate_radius`` (m): the residual's dead-zone (:func:`~.analytic.error_gate`,
     evaluated every step on the current observation); None: no gate.
-    ``leak_seconds``: π also reads each agent's leaky error integral
-    (:mod:`~quadformation.task.integral`, with that τ) after the observation,
-    updated at every step as in training; None: it does not.
+    ``leak_seconds``, ``filter_seconds``: π also reads each agent's leaky error
+    integral (with that τ) and disturbance estimate (with that τ_d) after the
+    observation (:mod:`~quadformation.task.memory`), advanced at every step as
+    in training; None: it does not read that feature.
     """
 
     def __init__(
@@ -115,6 +115,7 @@ class SB3Policy:
         base_gains: Gains | None = None,
         gate_radius: float | None = None,
         leak_seconds: float | None = None,
+        filter_seconds: float | None = None,
     ) -> None:
         self.model = model
         self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
@@ -126,41 +127,40 @@ class SB3Policy:
         self.expert = ExpertPolicy(core, base_gains) if scale is not None else None
         self._pi: np.ndarray | None = None
         self._age = np.zeros(core.batch * core.n_agents, dtype=np.int64)
-        self.integral = (
+        self.memory = (
             None
-            if leak_seconds is None
-            else ErrorIntegral(
+            if leak_seconds is None and filter_seconds is None
+            else Memory(
                 core.layout,
                 core.batch * core.n_agents,
                 core.scenario.time.control_period,
                 leak_seconds,
+                filter_seconds,
             )
         )
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Clear the expert's observer state (residual models), the held π and
-        the error integral."""
+        the memory features."""
         if self.expert is not None:
             self.expert.reset(rows)
         self._age[slice(None) if rows is None else rows] = 0
-        if self.integral is not None:
-            self.integral.reset(rows)
+        if self.memory is not None:
+            self.memory.reset(rows)
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         if self.seen is not None:
             obs = obs[:, : self.seen]
-        if self.integral is not None:
-            obs = self.integral.append(obs, rows)
+        if self.memory is not None:
+            obs = self.memory.append(obs, rows)
         seen = obs if self.normalizer is None else self.normalizer(obs)
         pi, _ = self.model.predict(seen, deterministic=True)
         return np.asarray(pi, dtype=np.float32).reshape(obs.shape[0], -1)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        if self.integral is not None:
-            # z = 0 on an episode's first step, then one update per control period.
-            self.integral.update(obs)
-            self.integral.z[self._age == 0] = 0.0
+        if self.memory is not None:  # 0 on an episode's first step, then one period a step
+            self.memory.update(obs)
         if self.hold == 1 or self._pi is None or self._pi.shape[0] != obs.shape[0]:
             self._pi = self._policy(obs)
             self._age = np.zeros(obs.shape[0], dtype=np.int64)
@@ -254,14 +254,19 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         if cache is not None:
             cache[path] = model
     where = f"model metadata {str(path.with_suffix('.json'))!r}"
-    spec = meta.get("error_integral")
-    leak = None
-    if spec is not None:
-        if not isinstance(spec, Mapping):
-            raise ValueError(f"{where}: error_integral={spec!r}, expected an object")
-        leak = check_leak_seconds(spec.get("leak_seconds"), f"{where}: error_integral.leak_seconds")
+    seconds: dict[str, float | None] = {}
+    for entry, key in (
+        ("error_integral", "leak_seconds"),
+        ("disturbance_estimate", "filter_seconds"),
+    ):
+        spec = meta.get(entry)
+        if spec is not None and not isinstance(spec, Mapping):
+            raise ValueError(f"{where}: {entry}={spec!r}, expected an object")
+        seconds[key] = (
+            None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
+        )
     full = tuple(model.observation_space.shape)
-    extra = INTEGRAL_WIDTH if leak is not None else 0  # π reads z after the observation
+    extra = 3 * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
     lay = core.layout
     # A model trained without [comms] reads a comms scenario's observation without
@@ -270,7 +275,7 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     if shape != (core.layout.size,) and seen is None:
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {full}"
-            + (f" ({shape[0]} + the error integral's {extra})" if extra else "")
+            + (f" ({shape[0]} + {extra} of memory features)" if extra else "")
             + f"; scenario {core.scenario.name!r} gives ({core.layout.size},) (another max "
             "in-degree or action mode)"
         )
@@ -284,4 +289,7 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     )
     gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
     hold = int(meta.get("hold", 1))
-    return SB3Policy(model, core, scale, norm, hold, seen, base_gains, gate, leak)
+    return SB3Policy(
+        model, core, scale, norm, hold, seen, base_gains, gate,
+        seconds["leak_seconds"], seconds["filter_seconds"],
+    )  # fmt: skip

@@ -1,5 +1,6 @@
-"""The leaky error integral (``task.integral``), its SB3 wrapper, and a loaded
-policy that reads it: the same ``z`` in training and in evaluation."""
+"""The memory features (``task.memory``: the leaky error integral and the
+disturbance estimate), their SB3 wrapper, and a loaded policy that reads them:
+the same values in training and in evaluation."""
 
 from __future__ import annotations
 
@@ -11,10 +12,10 @@ import numpy as np
 import pytest
 
 import quadformation as qf
-from quadformation.envs.integral import ErrorIntegralVecEnv
+from quadformation.envs.memory import MemoryVecEnv
 from quadformation.envs.residual import HoldVecEnv
 from quadformation.policies.sb3 import SB3Policy, load_sb3
-from quadformation.task.integral import ErrorIntegral
+from quadformation.task.memory import DisturbanceEstimate, ErrorIntegral, Memory
 
 
 def _consensus_error(core: qf.FormationCore) -> np.ndarray:
@@ -43,20 +44,39 @@ def test_xi_is_the_agents_consensus_position_error() -> None:
     np.testing.assert_allclose(xi, _consensus_error(core), rtol=1e-5, atol=1e-5)
 
 
-def test_z_is_the_leaky_sum_of_the_errors() -> None:
+def test_z_is_the_leaky_sum_of_the_errors_from_the_second_observation() -> None:
     core = qf.make_vec_core("paper", num_envs=1)
     obs = core.reset(seed=0).reshape(3, -1)
     dt, tau = core.scenario.time.control_period, 2.0
     integral = ErrorIntegral(core.layout, 3, dt, tau)
     xi = integral.error(obs)
-    for _ in range(7):
+    for _ in range(8):  # the first is the episode's first observation: z stays 0
         integral.update(obs)
     decay = math.exp(-dt / tau)
-    np.testing.assert_allclose(integral.z, dt * xi * (1 - decay**7) / (1 - decay), rtol=1e-12)
-    out = integral.append(obs)
-    assert out.shape == (3, core.layout.size + 3) and out.dtype == np.float32
+    np.testing.assert_allclose(integral.value, dt * xi * (1 - decay**7) / (1 - decay), rtol=1e-12)
     integral.reset(np.array([1]))
-    assert np.all(integral.z[1] == 0) and np.any(integral.z[0] != 0)
+    assert np.all(integral.value[1] == 0) and np.any(integral.value[0] != 0)
+    before = integral.value.copy()
+    integral.update(obs[[0, 1]], [0, 1])  # rows 0 and 1 only; row 1 starts again: still 0
+    np.testing.assert_allclose(integral.value[0], decay * before[0] + dt * xi[0], rtol=1e-12)
+    assert np.all(integral.value[1] == 0) and np.all(integral.value[2] == before[2])
+
+
+def test_the_disturbance_estimate_converges_to_the_lumped_disturbance() -> None:
+    """Under a constant wind (mass error off) d̂ → the true lumped acceleration
+    disturbance the world reports, within the filter's lag."""
+    core = qf.make_vec_core("wind", num_envs=1)
+    core.reset(seed=0)
+    dt = core.scenario.time.control_period
+    est = DisturbanceEstimate(core.layout, 3, dt, 0.2)
+    hover = np.zeros((1, 3, core.actions.dim), np.float32)
+    est.update(core.observe().reshape(3, -1))
+    assert np.all(est.value == 0)
+    for _ in range(300):
+        est.update(core.step(hover)[0].reshape(3, -1))
+    true = core.disturbances()[0].reshape(3, 3)
+    assert np.abs(true).max() > 0.1
+    np.testing.assert_allclose(est.value, true, atol=0.05 * np.abs(true).max())
 
 
 def test_bad_leak_and_shapes_are_named() -> None:
@@ -64,20 +84,25 @@ def test_bad_leak_and_shapes_are_named() -> None:
     for bad in (0.0, -1.0, math.inf, math.nan, "5", True):
         with pytest.raises(ValueError, match=r"leak_seconds=.*finite number of seconds > 0"):
             ErrorIntegral(core.layout, 3, 0.01, bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"filter_seconds=-1: must be a finite number"):
+        DisturbanceEstimate(core.layout, 3, 0.01, -1)
     integral = ErrorIntegral(core.layout, 3, 0.01, 5.0)
     with pytest.raises(ValueError, match=r"observations of shape \(2, 41\); expected \(3, 41\)"):
         integral.update(np.zeros((2, 41)))
+    with pytest.raises(ValueError, match="needs leak_seconds or filter_seconds"):
+        Memory(core.layout, 3, 0.01)
 
 
-def test_the_wrapper_appends_z_and_restarts_it_with_each_episode() -> None:
+def test_the_wrapper_appends_the_features_and_restarts_them_with_each_episode() -> None:
     venv = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=4)
     venv.seed(0)
-    env = ErrorIntegralVecEnv(venv, 5.0)
+    env = MemoryVecEnv(venv, 5.0, 0.1)
     size = venv.observation_space.shape[0]
-    assert env.observation_space.shape == (size + 3,)
+    assert env.observation_space.shape == (size + 6,)
     obs = env.reset()
     assert np.all(obs[:, size:] == 0)
-    check = ErrorIntegral(venv.core.layout, 6, venv.core.scenario.time.control_period, 5.0)
+    check = Memory(venv.core.layout, 6, venv.core.scenario.time.control_period, 5.0, 0.1)
+    check.update(obs[:, :size])
     zero = np.zeros((6, 3), np.float32)
     for k in range(4):
         env.step_async(zero)
@@ -86,11 +111,14 @@ def test_the_wrapper_appends_z_and_restarts_it_with_each_episode() -> None:
         check.update(raw[:, :size])
         if k < 3:
             assert not dones.any()
-            np.testing.assert_allclose(obs[:, size:], check.z, rtol=1e-6)
+            np.testing.assert_allclose(obs[:, size:], check.values(), rtol=1e-6)
     assert dones.all()  # the episodes ended on the 4th step
     terminal = np.stack([i["terminal_observation"] for i in infos])
-    np.testing.assert_allclose(terminal[:, size:], check.z, rtol=1e-6)
-    assert np.abs(terminal[:, size:]).max() > 0 and np.all(obs[:, size:] == 0)
+    np.testing.assert_allclose(terminal[:, size:], check.values(), rtol=1e-6)
+    assert np.all(np.abs(terminal[:, size:]).max(axis=0) > 0) and np.all(obs[:, size:] == 0)
+    env.step_async(zero)  # the new episode's second observation: both features move again
+    obs = env.step_wait()[0]
+    assert np.all(np.abs(obs[:, size:]).max(axis=0) > 0)
 
 
 class _Recorder:
@@ -104,13 +132,13 @@ class _Recorder:
         return np.zeros((obs.shape[0], 3), np.float32), None
 
 
-def test_a_loaded_policy_gives_pi_the_z_it_was_trained_on() -> None:
+def test_a_loaded_policy_gives_pi_the_features_it_was_trained_on() -> None:
     """Training (the wrapper under the hold) and evaluation (SB3Policy on the
-    plain env, reset at each episode) hand π the same observations with z."""
+    plain env, reset at each episode) hand π the same observations and features."""
     hold = 3
     train = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=7)
     train.seed(0)
-    learner = HoldVecEnv(ErrorIntegralVecEnv(train, 5.0), hold)
+    learner = HoldVecEnv(MemoryVecEnv(train, 5.0, 0.1), hold)
     seen_in_training = [learner.reset()]
     zero = np.zeros((6, 3), np.float32)
     for _ in range(2):  # env steps 1-6, inside the first 7-step episode
@@ -120,7 +148,7 @@ def test_a_loaded_policy_gives_pi_the_z_it_was_trained_on() -> None:
     plain = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=7)
     plain.seed(0)
     model = _Recorder()
-    policy = SB3Policy(model, plain.core, hold=hold, leak_seconds=5.0)
+    policy = SB3Policy(model, plain.core, hold=hold, leak_seconds=5.0, filter_seconds=0.1)
     obs = plain.reset()
     for _ in range(8):
         plain.step_async(policy.act(obs))
@@ -132,16 +160,16 @@ def test_a_loaded_policy_gives_pi_the_z_it_was_trained_on() -> None:
     assert len(model.seen) == 4
     size = plain.observation_space.shape[0]
     for got, want in zip(model.seen[:3], seen_in_training, strict=True):
-        assert got.shape == want.shape == (6, size + 3)
+        assert got.shape == want.shape == (6, size + 6)
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
-    assert np.abs(model.seen[2][:, size:]).max() > 0
-    assert np.all(model.seen[3][:, size:] == 0)  # a new episode starts from z = 0
+    assert np.all(np.abs(model.seen[2][:, size:]).max(axis=0) > 0)
+    assert np.all(model.seen[3][:, size:] == 0)  # a new episode starts from 0
 
 
-def test_the_metadata_names_a_bad_error_integral(tmp_path: Path) -> None:
+def test_the_metadata_names_a_bad_memory_entry(tmp_path: Path) -> None:
     from stable_baselines3 import PPO
 
-    venv = ErrorIntegralVecEnv(qf.make_sb3_vec_env("paper", num_envs=1), 5.0)
+    venv = MemoryVecEnv(qf.make_sb3_vec_env("paper", num_envs=1), 5.0)
     PPO("MlpPolicy", venv, n_steps=8, batch_size=8, device="cpu").save(tmp_path / "m.zip")
     core = qf.make_vec_core("paper", num_envs=1)
     meta = tmp_path / "m.json"
@@ -153,5 +181,8 @@ def test_the_metadata_names_a_bad_error_integral(tmp_path: Path) -> None:
         load_sb3(tmp_path / "m.zip", core, None)
     meta.write_text(json.dumps({"kind": "policy", "error_integral": {"leak_seconds": 5}}))
     policy = load_sb3(tmp_path / "m.zip", core, None)
-    assert policy.integral is not None and policy.integral.leak_seconds == 5.0
+    assert policy.memory is not None and policy.memory.width == 3
     assert policy.act(core.reset(seed=0).reshape(3, -1)).shape == (3, 3)
+    meta.write_text(json.dumps({"kind": "policy", "disturbance_estimate": {"filter_seconds": 0}}))
+    with pytest.raises(ValueError, match=r"disturbance_estimate.filter_seconds=0: must be"):
+        load_sb3(tmp_path / "m.zip", core, None)
