@@ -142,7 +142,7 @@ def write_plots(
         ("formation_error_rms_final", "final-10s RMS formation error (m)", "final_formation_error"),
         ("return", "return", "return"),
     ):
-        fig = Figure(figsize=(max(5.0, 2.0 + 1.1 * len(scen)), 3.6))
+        fig = Figure(figsize=(max(5.0, 2.0 + 1.1 * len(scen)) + 1.8, 3.6))
         ax = fig.add_subplot()
         width = 0.8 / len(pols)
         for j, pol in enumerate(pols):
@@ -164,14 +164,14 @@ def write_plots(
         heights = np.abs([b.get_height() for b in ax.patches])
         if heights.size and heights.min() > 0 and heights.max() > 100 * heights.min():
             ax.set_yscale("log" if key != "return" else "symlog")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small")
+        if ax.get_legend_handles_labels()[0]:  # beside the axes, clear of the bars
+            ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
         fig.tight_layout()
         p = d / f"{fname}.png"
         fig.savefig(p, dpi=dpi)
         written.append(p)
     for s in scen:
-        fig = Figure(figsize=(8.0, 3.4))
+        fig = Figure(figsize=(9.8, 3.4))
         axes = fig.subplots(1, 2, sharex=True)
         for pol in pols:
             if (s, pol) not in curves:
@@ -189,8 +189,13 @@ def write_plots(
             ax.axhline(metrics.CONVERGENCE_THRESHOLD, color="0.5", linestyle=":", linewidth=0.8)
             ax.set_title(title, fontsize="medium")
             ax.set_xlabel("t (s)")
-        if axes[0].get_legend_handles_labels()[0]:
-            axes[0].legend(fontsize="small")
+        if axes[0].get_legend_handles_labels()[0]:  # beside the axes, clear of the curves
+            axes[1].legend(
+                *axes[0].get_legend_handles_labels(),
+                fontsize="small",
+                loc="upper left",
+                bbox_to_anchor=(1.02, 1.0),
+            )
         fig.suptitle(f"{s}: mean over episodes", fontsize="medium")
         fig.tight_layout()
         p = d / f"errors_{s}.png"
