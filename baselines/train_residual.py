@@ -9,7 +9,8 @@ periods (default 1: every period).
     python baselines/train_residual.py --scratch --policy error --hold 5 --gamma 0.995 \
         --reward-shape bounded --error-scale 1 --reward-mode local --timesteps 25000000 \
         --log-std-init -2.5 --lr 3e-4 --n-steps 256 --epochs 5 --error-integral 5 \
-        --threads 1 --out baselines/weights/ippo.zip           # the shipped ippo (--seed 0)
+        --disturbance-estimate 0.5 --threads 1 \
+        --out baselines/weights/ippo.zip                       # the shipped ippo (--seed 0)
     python baselines/train_residual.py --scratch --raw-obs --timesteps 4000000 --n-steps 256 \
         --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo

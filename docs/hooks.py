@@ -774,6 +774,9 @@ _LIVE = {
         "ippo_integral_validation"
     ),
     "<!-- live:ippo-leak-validation -->": lambda: benchmark_results_table("ippo_leak_validation"),
+    "<!-- live:ippo-observer-validation -->": lambda: benchmark_results_table(
+        "ippo_observer_validation"
+    ),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (
             lambda name=name: reproduction_table(name)
