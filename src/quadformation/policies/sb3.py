@@ -16,7 +16,7 @@ import numpy as np
 
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
-from ..task.memory import Memory, check_seconds
+from ..task.memory import WIDTH, Memory, check_seconds
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -266,7 +266,7 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
             None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
         )
     full = tuple(model.observation_space.shape)
-    extra = 3 * sum(v is not None for v in seconds.values())  # π reads them after the obs
+    extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
     lay = core.layout
     # A model trained without [comms] reads a comms scenario's observation without

@@ -103,21 +103,16 @@ class ErrorIntegral(_Feature):
         super().__init__(layout, rows, period)
         self.leak_seconds = check_seconds(leak_seconds, "error_integral leak_seconds")
         self.decay = math.exp(-self.period / self.leak_seconds)
-        parts = layout.parts()
-        self._b = parts["leader_weight"].start
-        self._lead = parts["leader_error"]
-        base = layout.neighbours + L.SLOT * np.arange(layout.max_in_degree)
-        self._mask, self._weight = base + L.SLOT_MASK, base + L.SLOT_WEIGHT
-        self._pos = base[:, None] + L.SLOT_POSITION + np.arange(3)  # (K, 3)
+        self._layout = layout
 
     def error(self, obs: np.ndarray) -> np.ndarray:
         """ξ (rows, 3) of observations (rows, size), m."""
-        o = np.asarray(obs, dtype=np.float64)
-        xi = o[:, self._b, None] * o[:, self._lead]
-        if self._pos.size:
-            gain = o[:, self._mask] * o[:, self._weight]  # (rows, K)
-            xi = xi + np.einsum("rk,rkj->rj", gain, o[:, self._pos])
-        return xi
+        parts = self._layout.split(np.asarray(obs, dtype=np.float64))
+        slots = parts["neighbours"]  # (rows, K, SLOT)
+        gain = slots[..., L.SLOT_MASK] * slots[..., L.SLOT_WEIGHT]  # mask·a_ik, (rows, K)
+        pos = slots[..., L.SLOT_POSITION : L.SLOT_POSITION + 3]
+        lead = parts["leader_weight"] * parts["leader_error"]
+        return lead + np.einsum("rk,rkj->rj", gain, pos)
 
     def _advance(self, obs: np.ndarray, at: np.ndarray, fresh: np.ndarray) -> None:
         self.value[at] = self.decay * self.value[at] + self.period * self.error(obs)
@@ -161,7 +156,6 @@ class Memory:
         if not self.features:
             raise ValueError("Memory needs leak_seconds or filter_seconds (or both)")
         self.width = WIDTH * len(self.features)
-        self.rows = rows
 
     def reset(self, rows: np.ndarray | Sequence[int] | None = None) -> None:
         for f in self.features:
