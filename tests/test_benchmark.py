@@ -353,6 +353,40 @@ def test_weights_path(monkeypatch: pytest.MonkeyPatch) -> None:
         bm.weights_path("expert")
 
 
+@pytest.mark.parametrize("name", ["ippo", "residual-ppo"])
+def test_a_learned_policy_drives_a_parallel_env_as_the_expert_does(name: str) -> None:
+    """make_policy's learned policies take the ParallelEnv's dicts, and give each agent
+    the action its row gets from act() (memory features and holds advanced once a
+    step); a bad dict is named."""
+    pytest.importorskip("stable_baselines3")
+    from quadformation import formation_v0, make_policy
+
+    env = formation_v0.parallel_env(scenario="paper", time={"duration": 0.3})
+    obs, _ = env.reset(seed=0)
+    first = obs
+    on_dicts, on_rows = make_policy(name, env), make_policy(name, env)
+    on_dicts.reset()
+    on_rows.reset()
+    agents = env.possible_agents
+    steps = 0
+    while env.agents:
+        acts = on_dicts(obs)
+        expect = on_rows.act(np.stack([obs[a] for a in agents]))
+        assert list(acts) == list(agents)
+        for i, a in enumerate(agents):
+            np.testing.assert_array_equal(acts[a], expect[i])
+        obs, *_ = env.step(acts)
+        steps += 1
+    assert steps == 30
+    with pytest.raises(ValueError, match=r"lack agents \['drone_1', 'drone_2'\]"):
+        on_dicts({"drone_0": first["drone_0"]})
+    with pytest.raises(ValueError, match=r"\['drone_7'\] not in the team"):
+        on_dicts({**first, "drone_7": first["drone_0"]})
+    batched = make_policy(name, make_core("paper", 2))
+    with pytest.raises(ValueError, match="batch of 2 envs; pass their rows to act"):
+        batched(first)
+
+
 # -- suites and statistics -------------------------------------------------------------------
 def test_suites() -> None:
     available = list_scenarios()

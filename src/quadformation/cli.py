@@ -152,6 +152,7 @@ def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .formation_v0 import parallel_env
+    from .policies.base import AgentDictPolicy
     from .policies.registry import resolve_policy
     from .studies.render import render_frames, write_video
 
@@ -159,17 +160,14 @@ def _render(args: argparse.Namespace) -> int:
     env = parallel_env(scenario=args.scenario, **overrides)
     obs, _ = env.reset(seed=args.seed)
     # The benchmark's resolver: the same names, model paths and checks.
-    policy = resolve_policy(args.policy, env.core)
-    agents = env.possible_agents
+    policy = AgentDictPolicy(resolve_policy(args.policy, env.core), env)
     every = max(1, round(1.0 / (args.fps * env.scenario.time.control_period)))
     # Record the whole rollout first, so the video's axes can hold all of it.
     states = [env.core.state.x[0].copy()]
     times = [float(env.core.state.t[0])]
-    zeros = np.zeros(env.core.layout.size, env.core.obs_dtype)
     while env.agents:
         # A drone that left the team ([[failures]]) has no observation and takes no action.
-        acts = policy.act(np.stack([obs.get(a, zeros) for a in agents]))
-        obs, *_ = env.step({a: acts[i] for i, a in enumerate(agents) if a in env.agents})
+        obs, *_ = env.step(policy(obs))
         if env.agents:
             states.append(env.core.state.x[0].copy())
             times.append(float(env.core.state.t[0]))

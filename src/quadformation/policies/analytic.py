@@ -20,6 +20,7 @@ import numpy as np
 from .. import _obs_layout as L
 from ..control.expert import make_expert
 from ..control.gains import PRESETS, Gains
+from .base import act_on_agents
 
 #: The analytic policies, by name (:func:`make_analytic`).
 POLICIES = ("expert", "expert-fast-attitude", "expert-no-observer", "linear-consensus", "hover")
@@ -55,7 +56,6 @@ class ExpertPolicy:
         self.core = _core(env)
         self._env = env
         self._expert = make_expert(self.core, gains)
-        self._agents = self.core.scenario.agents
 
     @property
     def gains(self) -> Gains:
@@ -75,23 +75,10 @@ class ExpertPolicy:
         return self._expert(obs if obs.dtype == np.float64 else obs.astype(np.float32))
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Actions for the env's live agents (``env.agents``) from a dict of observations.
-
-        With ``[[failures]]`` a departed drone's row is zeros (it is not heard, and
-        the env takes no action for it); otherwise every agent's observation is needed.
-        """
-        live = getattr(self._env, "agents", None)
-        live = list(observations) if live is None else [a for a in live if a in observations]
-        missing = [a for a in self._agents if a not in observations]
-        if missing and len(missing) < len(self._agents) and not self.core.scenario.failures:
-            raise ValueError(f"observations lack agents {missing}; the expert needs every agent")
-        if not live:
-            return {}
-        size = self.core.layout.size
-        rows = np.stack([observations.get(a, np.zeros(size, np.float32)) for a in self._agents])
-        acts = self.act(rows)
-        index = {a: i for i, a in enumerate(self._agents)}
-        return {a: acts[index[a]] for a in live}
+        """Actions for the env's live agents (``env.agents``) from a dict of observations
+        (:func:`~quadformation.policies.base.act_on_agents`: with ``[[failures]]`` a
+        departed drone's row is zeros; otherwise every agent's observation is needed)."""
+        return act_on_agents(self.act, self.core, observations, getattr(self._env, "agents", None))
 
 
 class HoverPolicy:
@@ -103,7 +90,6 @@ class HoverPolicy:
 
         cmd = hover_command(core.scenario, 1, core.mode)[0, 0]
         self._action = core.actions.to_normalized(cmd).astype(np.float32)
-        self._agents = core.scenario.agents
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Stateless."""

@@ -15,7 +15,7 @@ from typing import Any
 
 from ..task.core import FormationCore
 from .analytic import POLICIES, make_analytic
-from .base import BatchPolicy, CallablePolicy
+from .base import AgentDictPolicy, BatchPolicy, CallablePolicy
 from .sb3 import LEARNED_POLICIES, load_sb3, weights_path
 
 
@@ -25,17 +25,20 @@ def policy_names() -> list[str]:
 
 
 def make_policy(name: str, env: Any) -> Any:
-    """A registered policy by name for ``env`` (a quadformation env or core).
+    """A registered policy by name for ``env`` (a quadformation env, vector env or core).
 
-    Analytic policies are also PettingZoo-style callables (dict → dict); learned
-    ones have ``reset``/``act`` over rows.
+    Every policy has ``reset(rows=None)`` and ``act(obs_rows)`` over rows, and on a
+    ParallelEnv is also a PettingZoo-style callable, ``env.step(policy(obs))``
+    (learned ones as an :class:`~.base.AgentDictPolicy`). Call ``reset()`` at the
+    start of every episode: observers, memory features and held actions are the
+    policy's own state.
     """
     if isinstance(name, str) and name in POLICIES:
         return make_analytic(name, env)
     if isinstance(name, str) and name in LEARNED_POLICIES:
         from .analytic import _core
 
-        return load_sb3(weights_path(name), _core(env), None)
+        return AgentDictPolicy(load_sb3(weights_path(name), _core(env), None), env)
     raise ValueError(f"policy={name!r} is not one of {policy_names()}")
 
 
