@@ -44,9 +44,11 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 import quadformation as qf
 from quadformation.envs.memory import MemoryVecEnv
+from quadformation.envs.pooling import PooledVecEnv
 from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
+from quadformation.task.pooling import pooled_layout
 
 HERE = Path(__file__).resolve().parent
 
@@ -136,6 +138,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="TAU_D",
         help="with --scratch: append each agent's disturbance estimate, filter time\n"
         "constant TAU_D s (quadformation.task.memory), after it (default 0: none)",
+    )
+    p.add_argument(
+        "--pooled",
+        action="store_true",
+        help="the learner sees each agent's neighbour slots summed into one\n"
+        "(quadformation.task.pooling): the model then runs on any graph and numbering",
     )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
@@ -238,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
             gate_radius=args.gate_radius or None,
         )
     )
+    if args.pooled:  # outermost: the expert, the gate and the memory read the full view
+        env = PooledVecEnv(env)
     # Returns are normalised for the critic (training-time only). An MlpPolicy's
     # observations are standardised with running statistics unless --raw-obs
     # (raw, they mix metres, m/s and radians over two orders of magnitude); the
@@ -250,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
-        policy_kwargs = policy_kwargs_for(venv.core.layout, feedforward=args.scratch, memory=width)
+        layout = pooled_layout(venv.core.layout) if args.pooled else venv.core.layout
+        policy_kwargs = policy_kwargs_for(layout, feedforward=args.scratch, memory=width)
         policy = ErrorResidualPolicy
     model = PPO(
         policy,
@@ -306,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         "heldout_hash": suite_hash("heldout"),
         "error_integral": None if leak is None else {"leak_seconds": leak},
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
+        "pooled_slots": args.pooled or None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
@@ -320,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         del meta["scale"]
         del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
-    for entry in ("error_integral", "disturbance_estimate"):
+    for entry in ("error_integral", "disturbance_estimate", "pooled_slots"):
         if meta[entry] is None:
             del meta[entry]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")

@@ -17,6 +17,7 @@ import numpy as np
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from ..task.memory import WIDTH, Memory, check_seconds
+from ..task.pooling import pool_slots, pooled_layout
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -102,6 +103,9 @@ class SB3Policy:
     integral (with that τ) and disturbance estimate (with that τ_d) after the
     observation (:mod:`~quadformation.task.memory`), advanced at every step as
     in training; None: it does not read that feature.
+    ``pooled``: π reads the observation with its neighbour slots summed into one
+    (:mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
+    then unused: the pooled view has no data ages).
     """
 
     def __init__(
@@ -116,8 +120,10 @@ class SB3Policy:
         gate_radius: float | None = None,
         leak_seconds: float | None = None,
         filter_seconds: float | None = None,
+        pooled: bool = False,
     ) -> None:
         self.model = model
+        self.pooled = pooled
         self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
         self._layout = core.layout
         self.seen = seen
@@ -149,7 +155,9 @@ class SB3Policy:
             self.memory.reset(rows)
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-        if self.seen is not None:
+        if self.pooled:
+            obs = pool_slots(obs, self._layout)
+        elif self.seen is not None:
             obs = obs[:, : self.seen]
         if self.memory is not None:
             obs = self.memory.append(obs, rows)
@@ -265,6 +273,9 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         seconds[key] = (
             None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
         )
+    pooled = meta.get("pooled_slots", False)
+    if not isinstance(pooled, bool):
+        raise ValueError(f"{where}: pooled_slots={pooled!r}, expected true or false")
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
@@ -272,12 +283,17 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     # A model trained without [comms] reads a comms scenario's observation without
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
-    if shape != (core.layout.size,) and seen is None:
+    given = pooled_layout(lay).size if pooled else lay.size
+    if shape != (given,) and (seen is None or pooled):
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {full}"
             + (f" ({shape[0]} + {extra} of memory features)" if extra else "")
-            + f"; scenario {core.scenario.name!r} gives ({core.layout.size},) (another max "
-            "in-degree or action mode)"
+            + f"; scenario {core.scenario.name!r} gives ({given},)"
+            + (
+                " with its slots pooled (another action mode or absolute part)"
+                if pooled
+                else " (another max in-degree or action mode)"
+            )
         )
     scale = float(meta["scale"]) if meta["kind"] == "residual" else None
     norm = meta.get("observation_normalization")
@@ -290,6 +306,6 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
     hold = int(meta.get("hold", 1))
     return SB3Policy(
-        model, core, scale, norm, hold, seen, base_gains, gate,
-        seconds["leak_seconds"], seconds["filter_seconds"],
+        model, core, scale, norm, hold, None if pooled else seen, base_gains, gate,
+        seconds["leak_seconds"], seconds["filter_seconds"], pooled,
     )  # fmt: skip
