@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -132,6 +133,21 @@ class _Recorder:
         return np.zeros((obs.shape[0], 3), np.float32), None
 
 
+def _evaluate(model: _Recorder, max_cycles: int, steps: int, **policy: Any) -> Any:
+    """Run ``model`` as an SB3Policy (``policy``: its arguments) on a plain 2-env
+    ``paper`` VecEnv for ``steps`` steps, resetting it with each episode."""
+    plain = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=max_cycles)
+    plain.seed(0)
+    agent = SB3Policy(model, plain.core, **policy)
+    obs = plain.reset()
+    for _ in range(steps):
+        plain.step_async(agent.act(obs))
+        obs, _, dones, _ = plain.step_wait()
+        if dones.any():
+            agent.reset(np.flatnonzero(dones))
+    return plain
+
+
 def test_a_loaded_policy_gives_pi_the_features_it_was_trained_on() -> None:
     """Training (the wrapper under the hold) and evaluation (SB3Policy on the
     plain env, reset at each episode) hand π the same observations and features."""
@@ -145,16 +161,8 @@ def test_a_loaded_policy_gives_pi_the_features_it_was_trained_on() -> None:
         learner.step_async(zero)
         seen_in_training.append(learner.step_wait()[0])
 
-    plain = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=7)
-    plain.seed(0)
     model = _Recorder()
-    policy = SB3Policy(model, plain.core, hold=hold, leak_seconds=5.0, filter_seconds=0.1)
-    obs = plain.reset()
-    for _ in range(8):
-        plain.step_async(policy.act(obs))
-        obs, _, dones, _ = plain.step_wait()
-        if dones.any():
-            policy.reset(np.flatnonzero(dones))
+    plain = _evaluate(model, 7, 8, hold=hold, leak_seconds=5.0, filter_seconds=0.1)
     # π is evaluated at an episode's first step and every `hold` steps after it:
     # at steps 0, 3, 6 of the first episode, then at the first of the next.
     assert len(model.seen) == 4

@@ -14,10 +14,10 @@ import quadformation as qf
 from quadformation import _obs_layout as L
 from quadformation.envs.memory import MemoryVecEnv
 from quadformation.envs.residual import HoldVecEnv
-from quadformation.policies.sb3 import SB3Policy, load_sb3
+from quadformation.policies.sb3 import load_sb3
 from quadformation.task.memory import ErrorIntegral
 from quadformation.task.pooling import pool_slots, pooled_layout
-from test_memory import _consensus_error, _Recorder
+from test_memory import _consensus_error, _evaluate, _Recorder
 
 
 def _stepped(
@@ -126,16 +126,8 @@ def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_sa
     assert terminal.shape == (6, small + 3)
     assert all(learner.observation_space.contains(row) for row in seen_in_training[1])
 
-    plain = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=5)
-    plain.seed(0)
     model = _Recorder()
-    policy = SB3Policy(model, plain.core, hold=hold, leak_seconds=5.0, pooled=True)
-    obs = plain.reset()
-    for _ in range(4):
-        plain.step_async(policy.act(obs))
-        obs, _, dones, _ = plain.step_wait()
-        if dones.any():
-            policy.reset(np.flatnonzero(dones))
+    _evaluate(model, 5, 4, hold=hold, leak_seconds=5.0, pooled=True)
     for got, want in zip(model.seen[:2], seen_in_training[:2], strict=True):
         assert got.shape == want.shape == (6, small + 3)
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
