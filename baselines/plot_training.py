@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), dpi=90)
+    fig, axes = plt.subplots(1, 3, figsize=(17, 3.8), dpi=90)
     for name in MODELS:
         log = HERE / "weights" / name / "progress.csv"
         if not log.is_file():
@@ -66,8 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     axes[2].set(xlabel="env agent-steps", ylabel="explained variance", title="critic fit")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
+    # One legend for the three panels, beside them: inside, it covered the curves.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right")
+    fig.tight_layout(rect=(0, 0, 0.84, 1))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out)
     print(f"wrote {args.out}")

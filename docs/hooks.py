@@ -767,7 +767,12 @@ _LIVE = {
     "<!-- live:benchmark-seeds -->": lambda: benchmark_results_table("policy_benchmark", True),
     "<!-- live:heldout -->": lambda: benchmark_results_table("heldout"),
     "<!-- live:heldout-seeds -->": lambda: benchmark_results_table("heldout", True),
+    "<!-- live:heldout-star5 -->": lambda: benchmark_results_table("heldout_star5"),
+    "<!-- live:heldout-star5-seeds -->": lambda: benchmark_results_table("heldout_star5", True),
     "<!-- live:residual-selection -->": lambda: benchmark_results_table("residual_selection"),
+    "<!-- live:residual-pooled-validation -->": lambda: benchmark_results_table(
+        "residual_pooled_validation"
+    ),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
     "<!-- live:ippo-integral-validation -->": lambda: benchmark_results_table(
@@ -776,6 +781,9 @@ _LIVE = {
     "<!-- live:ippo-leak-validation -->": lambda: benchmark_results_table("ippo_leak_validation"),
     "<!-- live:ippo-observer-validation -->": lambda: benchmark_results_table(
         "ippo_observer_validation"
+    ),
+    "<!-- live:ippo-pooled-validation -->": lambda: benchmark_results_table(
+        "ippo_pooled_validation"
     ),
     **{
         f"<!-- live:reproduction-{name.replace('_', '-')} -->": (

@@ -391,3 +391,30 @@ def test_the_training_script_ships_a_model_that_reads_its_memory(tmp_path: Path)
         train.main(["--error-integral", "5", "--out", str(tmp_path / "r.zip")])
     with pytest.raises(SystemExit, match=r"--disturbance-estimate=-1.0: must be finite and >= 0"):
         train.main(["--scratch", "--disturbance-estimate", "-1", "--out", str(tmp_path / "r.zip")])
+
+
+def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
+    tmp_path: Path,
+) -> None:
+    """``--pooled``: the learner sees the pooled view (one slot, whatever the
+    graph), the JSON says so, and the loader runs the model on a star it was
+    not trained on, the residual on top of the expert."""
+    from quadformation.policies.sb3 import load_sb3
+    from quadformation.task.pooling import pooled_layout
+
+    train = _training_script()
+    out = tmp_path / "toy.zip"
+    argv = [
+        "--pooled", "--num-envs", "2", "--episode-seconds", "0.3", "--timesteps", "256",
+        "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--threads", "1",
+        "--out", str(out),
+    ]  # fmt: skip
+    assert train.main(argv) == 0
+    meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
+    assert meta["pooled_slots"] is True and meta["kind"] == "residual"
+    star = qf.make_vec_core("star_10", num_envs=1)
+    policy = load_sb3(out, star, None)
+    assert policy.pooled and policy.expert is not None
+    assert policy.model.observation_space.shape == (pooled_layout(star.layout).size,)
+    rows = star.reset(seed=0).reshape(star.n_agents, -1)
+    assert policy.act(rows).shape == (star.n_agents, 3)
