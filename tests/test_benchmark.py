@@ -336,7 +336,7 @@ def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
             bm.resolve_policy(bad, core)
     bad.with_suffix(".json").unlink()
     star = make_core("star_10", 1)  # the hub's in-degree: another observation size
-    with pytest.raises(ValueError, match="observations of shape"):
+    with pytest.raises(ValueError, match=r"observations of shape .* --pooled reads any in-degree"):
         bm.resolve_policy(bad, star)
 
 

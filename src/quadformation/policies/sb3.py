@@ -292,7 +292,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
             + (
                 " with its slots pooled (another action mode or absolute part)"
                 if pooled
-                else " (another max in-degree or action mode)"
+                else " (another max in-degree or action mode; a model trained with "
+                "train_residual.py --pooled reads any in-degree)"
             )
         )
     scale = float(meta["scale"]) if meta["kind"] == "residual" else None
