@@ -153,3 +153,61 @@ def test_a_pooled_model_runs_on_any_in_degree_and_its_metadata_is_checked(tmp_pa
     meta.write_text(json.dumps({"kind": "policy", "pooled_slots": "yes"}))
     with pytest.raises(ValueError, match=r"m.json.*pooled_slots='yes', expected true or false"):
         load_sb3(tmp_path / "m.zip", star, None)
+
+
+def _chain_spec(order: list[int]) -> dict:
+    """A 5-agent chain led from its middle, no disturbance, fixed starts, with the
+    agents numbered so that new agent j is agent ``order[j]`` of the base numbering."""
+    n = len(order)
+    a = np.zeros((n, n))
+    for i in range(n - 1):
+        a[i, i + 1] = a[i + 1, i] = 1.0
+    b = np.zeros(n)
+    b[2] = 1.0
+    offsets = np.stack([np.arange(n) - 2.0, np.zeros(n), np.zeros(n)], axis=1)
+    starts = np.random.default_rng(0).uniform(-3.0, 3.0, (n, 3))
+    p = np.asarray(order)
+    return {
+        "name": "chain5",
+        "n_agents": n,
+        "time": {"duration": 1.0},
+        "topology": {
+            "kind": "adjacency",
+            "adjacency": a[np.ix_(p, p)].tolist(),
+            "leader_weights": b[p].tolist(),
+        },
+        "formation": {"offsets": offsets[p].tolist()},
+        "reference": {"kind": "helix"},
+        "initial": {"positions": starts[p].tolist()},
+    }
+
+
+def _fly(name: str, order: list[int]) -> np.ndarray:
+    """The states (steps, n, 12) of ``name`` flying the chain numbered by ``order``,
+    in the base numbering's agent order."""
+    from quadformation.policies.sb3 import weights_path
+
+    core = qf.make_vec_core(_chain_spec(order), num_envs=1)
+    policy = load_sb3(weights_path(name), core, None)
+    obs = core.reset(seed=0)
+    states = []
+    for _ in range(100):
+        obs = core.step(policy.act(obs.reshape(core.n_agents, -1))[None])[0]
+        states.append(core.state.x[0].copy())
+    back = np.argsort(order)  # base agent i is new agent back[i]
+    return np.stack(states)[:, back]
+
+
+def test_the_pooled_residual_flies_a_renumbered_team_the_same_way() -> None:
+    """The shipped residual reads pooled slots: renumbering the agents renumbers its
+    rollout and changes nothing else. A per-slot model (``ippo``) is the control:
+    its rollout changes with the numbering."""
+    pytest.importorskip("stable_baselines3")
+    base, outward = [0, 1, 2, 3, 4], [2, 1, 3, 0, 4]  # outward: from the leader on
+    pooled = _fly("residual-ppo", base), _fly("residual-ppo", outward)
+    assert np.abs(pooled[0][-1, :, :3] - pooled[0][0, :, :3]).max() > 0.1  # it moved
+    # The float32 observations sum the same errors in another order: the last bits
+    # move (here by 3e-6 rad/s in the rates and 3e-8 m in the positions), no more.
+    np.testing.assert_allclose(pooled[1], pooled[0], rtol=0, atol=1e-4)
+    slots = _fly("ippo", base), _fly("ippo", outward)
+    assert np.abs(slots[1] - slots[0])[..., :3].max() > 0.1  # metres apart within 1 s
