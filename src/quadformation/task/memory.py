@@ -45,7 +45,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .. import _obs_layout as L
 from .observation import ObsLayout
 
 #: Entries each feature appends to a row's observation.
@@ -107,12 +106,10 @@ class ErrorIntegral(_Feature):
 
     def error(self, obs: np.ndarray) -> np.ndarray:
         """ξ (rows, 3) of observations (rows, size), m."""
-        parts = self._layout.split(np.asarray(obs, dtype=np.float64))
-        slots = parts["neighbours"]  # (rows, K, SLOT)
-        gain = slots[..., L.SLOT_MASK] * slots[..., L.SLOT_WEIGHT]  # mask·a_ik, (rows, K)
-        pos = slots[..., L.SLOT_POSITION : L.SLOT_POSITION + 3]
+        obs = np.asarray(obs, dtype=np.float64)
+        parts = self._layout.split(obs)
         lead = parts["leader_weight"] * parts["leader_error"]
-        return lead + np.einsum("rk,rkj->rj", gain, pos)
+        return lead + self._layout.consensus_errors(obs)[:, :3]
 
     def _advance(self, obs: np.ndarray, at: np.ndarray, fresh: np.ndarray) -> None:
         self.value[at] = self.decay * self.value[at] + self.period * self.error(obs)

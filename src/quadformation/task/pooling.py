@@ -45,16 +45,12 @@ def pool_slots(obs: np.ndarray, layout: ObsLayout) -> np.ndarray:
             "(and any memory features after them)"
         )
     head, tail = obs[..., : layout.size], obs[..., layout.size :]
-    slots = layout.split(head)["neighbours"]  # (..., K, SLOT)
-    mask = slots[..., L.SLOT_MASK]
-    weight = (mask * slots[..., L.SLOT_WEIGHT])[..., None]
+    mask = layout.split(head)["neighbours"][..., L.SLOT_MASK]  # (..., K)
     heard = (mask > 0).any(axis=-1).astype(obs.dtype)
     pooled = np.zeros((*obs.shape[:-1], L.SLOT), obs.dtype)
     pooled[..., L.SLOT_MASK] = heard
     pooled[..., L.SLOT_WEIGHT] = heard
-    for start in (L.SLOT_POSITION, L.SLOT_VELOCITY):
-        part = slice(start, start + 3)
-        pooled[..., part] = (weight * slots[..., part]).sum(axis=-2)
+    pooled[..., L.SLOT_POSITION :] = layout.consensus_errors(head)
     kept = [head[..., : layout.neighbours], pooled]
     if layout.absolute:
         kept.append(head[..., layout.absolute_start : layout.comms_start])
