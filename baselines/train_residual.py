@@ -48,7 +48,7 @@ from quadformation.envs.pooling import PooledVecEnv
 from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
-from quadformation.task.pooling import pooled_layout
+from quadformation.task.pooling import POOLINGS, pooled_layout
 
 HERE = Path(__file__).resolve().parent
 
@@ -141,8 +141,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--pooled",
-        action="store_true",
-        help="the learner sees each agent's neighbour slots summed into one\n"
+        nargs="?",
+        const="sum",
+        default=None,
+        choices=POOLINGS,
+        help="the learner sees each agent's neighbour slots summed into one ('sum', the\n"
+        "default of a bare --pooled), or into two split by hops to the leader ('hop')\n"
         "(quadformation.task.pooling): the model then runs on any graph and numbering",
     )
     p.add_argument("--threads", type=int, default=2)
@@ -247,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     )
     if args.pooled:  # outermost: the expert, the gate and the memory read the full view
-        env = PooledVecEnv(env)
+        env = PooledVecEnv(env, args.pooled)
     # Returns are normalised for the critic (training-time only). An MlpPolicy's
     # observations are standardised with running statistics unless --raw-obs
     # (raw, they mix metres, m/s and radians over two orders of magnitude); the
@@ -260,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         policy, policy_kwargs = "MlpPolicy", {"net_arch": [128, 128]}
     else:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
-        layout = pooled_layout(venv.core.layout) if args.pooled else venv.core.layout
+        layout = pooled_layout(venv.core.layout, args.pooled) if args.pooled else venv.core.layout
         policy_kwargs = policy_kwargs_for(layout, feedforward=args.scratch, memory=width)
         policy = ErrorResidualPolicy
     model = PPO(
@@ -317,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         "heldout_hash": suite_hash("heldout"),
         "error_integral": None if leak is None else {"leak_seconds": leak},
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
-        "pooled_slots": args.pooled or None,
+        "pooled_slots": {None: None, "sum": True}.get(args.pooled, args.pooled),
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip

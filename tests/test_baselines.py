@@ -393,28 +393,31 @@ def test_the_training_script_ships_a_model_that_reads_its_memory(tmp_path: Path)
         train.main(["--scratch", "--disturbance-estimate", "-1", "--out", str(tmp_path / "r.zip")])
 
 
+@pytest.mark.parametrize(("flag", "meta_value"), [([], True), (["hop"], "hop")])
 def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
-    tmp_path: Path,
+    tmp_path: Path, flag: list[str], meta_value: bool | str
 ) -> None:
-    """``--pooled``: the learner sees the pooled view (one slot, whatever the
-    graph), the JSON says so, and the loader runs the model on a star it was
-    not trained on, the residual on top of the expert."""
+    """``--pooled`` (one slot) and ``--pooled hop`` (two, split by hops to the
+    leader): the learner sees the pooled view (its width whatever the graph),
+    the JSON says which, and the loader runs the model on a star it was not
+    trained on, the residual on top of the expert."""
     from quadformation.policies.sb3 import load_sb3
     from quadformation.task.pooling import pooled_layout
 
     train = _training_script()
     out = tmp_path / "toy.zip"
     argv = [
-        "--pooled", "--num-envs", "2", "--episode-seconds", "0.3", "--timesteps", "256",
+        "--pooled", *flag, "--num-envs", "2", "--episode-seconds", "0.3", "--timesteps", "256",
         "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--threads", "1",
         "--out", str(out),
     ]  # fmt: skip
     assert train.main(argv) == 0
     meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
-    assert meta["pooled_slots"] is True and meta["kind"] == "residual"
+    assert meta["pooled_slots"] == meta_value and meta["kind"] == "residual"
     star = qf.make_vec_core("star_10", num_envs=1)
     policy = load_sb3(out, star, None)
-    assert policy.pooled and policy.expert is not None
-    assert policy.model.observation_space.shape == (pooled_layout(star.layout).size,)
+    assert policy.pooled == meta_value and policy.expert is not None
+    width = pooled_layout(star.layout, "hop" if flag else "sum").size
+    assert policy.model.observation_space.shape == (width,)
     rows = star.reset(seed=0).reshape(star.n_agents, -1)
     assert policy.act(rows).shape == (star.n_agents, 3)

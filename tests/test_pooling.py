@@ -1,6 +1,6 @@
 """The pooled observation (``task.pooling``): the slots summed into the consensus
-errors, the same for every neighbour order and in-degree; its SB3 wrapper and a
-loaded policy that reads it."""
+errors (or into two sums split by hops to the leader), the same for every
+neighbour order and in-degree; its SB3 wrapper and a loaded policy that reads it."""
 
 from __future__ import annotations
 
@@ -16,7 +16,13 @@ from quadformation.envs.memory import MemoryVecEnv
 from quadformation.envs.residual import HoldVecEnv
 from quadformation.policies.sb3 import load_sb3
 from quadformation.task.memory import ErrorIntegral
-from quadformation.task.pooling import pool_slots, pooled_layout
+from quadformation.task.pooling import (
+    SlotPooling,
+    hops_to_leader,
+    pool_slots,
+    pooled_layout,
+    upstream_slots,
+)
 from test_memory import _consensus_error, _evaluate, _Recorder
 
 
@@ -106,14 +112,17 @@ def test_each_slot_counts_with_its_weight_and_a_deaf_agent_gets_a_zero_slot() ->
     assert np.all(slot == 0)
 
 
-def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_same() -> None:
+@pytest.mark.parametrize(("pooling", "meta"), [("sum", True), ("hop", "hop")])
+def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_same(
+    pooling: str, meta: bool | str
+) -> None:
     hold = 2
     train = qf.make_sb3_vec_env("paper", num_envs=2, max_cycles=5)
     train.seed(0)
     from quadformation.envs.pooling import PooledVecEnv
 
-    learner = PooledVecEnv(HoldVecEnv(MemoryVecEnv(train, 5.0), hold))
-    small = pooled_layout(train.core.layout).size
+    learner = PooledVecEnv(HoldVecEnv(MemoryVecEnv(train, 5.0), hold), pooling)
+    small = pooled_layout(train.core.layout, pooling).size
     assert learner.observation_space.shape == (small + 3,)
     seen_in_training = [learner.reset()]
     zero = np.zeros((6, 3), np.float32)
@@ -124,10 +133,15 @@ def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_sa
     assert dones.all()
     terminal = np.stack([i["terminal_observation"] for i in infos])
     assert terminal.shape == (6, small + 3)
+    # Each row's terminal observation is pooled as its own agent's (the hop view's
+    # groups differ from agent to agent).
+    slot0 = terminal[:, train.core.layout.neighbours + L.SLOT_MASK]
+    want = {"sum": [1] * 6, "hop": [0, 1, 1] * 2}[pooling]
+    np.testing.assert_array_equal(slot0, want)
     assert all(learner.observation_space.contains(row) for row in seen_in_training[1])
 
     model = _Recorder()
-    _evaluate(model, 5, 4, hold=hold, leak_seconds=5.0, pooled=True)
+    _evaluate(model, 5, 4, hold=hold, leak_seconds=5.0, pooled=meta)
     for got, want in zip(model.seen[:2], seen_in_training[:2], strict=True):
         assert got.shape == want.shape == (6, small + 3)
         np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
@@ -151,8 +165,80 @@ def test_a_pooled_model_runs_on_any_in_degree_and_its_metadata_is_checked(tmp_pa
     with pytest.raises(ValueError, match=r"expects observations of shape \(33,\)"):
         load_sb3(tmp_path / "m.zip", qf.make_vec_core("paper", num_envs=1), None)
     meta.write_text(json.dumps({"kind": "policy", "pooled_slots": "yes"}))
-    with pytest.raises(ValueError, match=r"m.json.*pooled_slots='yes', expected true or false"):
+    with pytest.raises(ValueError, match=r"m.json.*pooled_slots='yes', expected true, false or"):
         load_sb3(tmp_path / "m.zip", star, None)
+    meta.write_text(json.dumps({"kind": "policy", "pooled_slots": "hop"}))  # 41 wide, not 33
+    with pytest.raises(ValueError, match=r"shape \(33,\); scenario 'star_10' gives \(41,\) with"):
+        load_sb3(tmp_path / "m.zip", star, None)
+
+
+def test_hops_count_from_the_leader_links_along_heard_links() -> None:
+    hops = {
+        name: hops_to_leader(qf.make_vec_core(name, num_envs=1).scenario.topology).tolist()
+        for name in ("paper", "heldout_chain10", "hexagon_ring", "heldout_star5_gusts")
+    }
+    assert hops == {
+        "paper": [0, 1, 2],
+        "heldout_chain10": [5, 4, 3, 2, 1, 0, 1, 2, 3, 4],
+        "hexagon_ring": [0, 1, 2, 3, 2, 1],
+        "heldout_star5_gusts": [0, 1, 1, 1, 1],
+    }
+    # A complete graph led from agent 0: agents 1 and 2 are as near as each other.
+    full = qf.make_vec_core(
+        {
+            "name": "full",
+            "n_agents": 3,
+            "topology": {"kind": "complete", "leader": 0},
+            "formation": {"kind": "line"},
+            "initial": {"region": [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]},
+        },
+        num_envs=1,
+    ).scenario
+    assert hops_to_leader(full.topology).tolist() == [0, 1, 1]
+    assert full.topology.neighbors.tolist() == [[1, 2], [0, 2], [0, 1]]
+    assert upstream_slots(full).tolist() == [[False, False], [True, False], [True, False]]
+    # The ring's far agent hears two neighbours nearer the leader; its slots say so.
+    ring = qf.make_vec_core("hexagon_ring", num_envs=1).scenario
+    near = upstream_slots(ring)
+    assert near[3].tolist() == [True, True] and near[0].tolist() == [False, False]
+
+
+def test_the_hop_view_splits_the_sum_by_the_leader_side_and_ignores_the_numbering() -> None:
+    core, obs = _stepped("paper", num_envs=2)
+    lay, pool = core.layout, SlotPooling(core.scenario, core.layout, "hop")
+    two = pool.pooled.split(pool(obs))["neighbours"]  # (6, 2, SLOT)
+    one = pooled_layout(lay).split(pool_slots(obs, lay))["neighbours"][:, 0]
+    err = slice(L.SLOT_POSITION, L.SLOT)
+    np.testing.assert_allclose(two[:, 0, err] + two[:, 1, err], one[:, err], rtol=1e-6)
+    # Agent 1 of the chain 0 - 1 - 2: slot 0 is agent 0 (nearer), slot 1 agent 2.
+    slots = lay.split(obs)["neighbours"]
+    np.testing.assert_array_equal(two[1::3, 0, err], slots[1::3, 0, err])
+    np.testing.assert_array_equal(two[1::3, 1, err], slots[1::3, 1, err])
+    # Agent 0 hears no one nearer; agent 2 hears agent 1, nearer, and no one else.
+    assert two[0::3, 0, L.SLOT_MASK].tolist() == [0, 0] and np.all(two[0::3, 0] == 0)
+    assert two[2::3, 1, L.SLOT_MASK].tolist() == [0, 0] and np.all(two[2::3, 1] == 0)
+    # Renumbered (the same team and starts, agent j of the new numbering is agent
+    # order[j] of the old), each agent's hop view is its old one: the slots it
+    # sums change places, the sums do not.
+    base, outward = [0, 1, 2, 3, 4], [2, 1, 3, 0, 4]
+    raw, views = [], []
+    for order in (base, outward):
+        chain = qf.make_vec_core(_chain_spec(order), num_envs=1)
+        rows = chain.reset(seed=0).reshape(chain.n_agents, -1)
+        back = np.argsort(order)  # old agent i is new agent back[i]
+        raw.append(rows[back])
+        views.append(SlotPooling(chain.scenario, chain.layout, "hop")(rows)[back])
+    assert not np.allclose(raw[1], raw[0], atol=1e-3)  # the per-slot view moved
+    np.testing.assert_allclose(views[1], views[0], rtol=1e-6, atol=1e-6)
+
+
+def test_the_hop_view_refuses_a_switching_graph() -> None:
+    core = qf.make_vec_core("faults_switching", num_envs=1)
+    with pytest.raises(ValueError, match=r"'faults_switching': pooling='hop' needs one .*has 3"):
+        SlotPooling(core.scenario, core.layout, "hop")
+    SlotPooling(core.scenario, core.layout, "sum")  # the one sum reads any graph
+    with pytest.raises(ValueError, match=r"pooling='mean', expected one of \('sum', 'hop'\)"):
+        SlotPooling(core.scenario, core.layout, "mean")
 
 
 def _chain_spec(order: list[int]) -> dict:

@@ -1,6 +1,6 @@
 """An SB3 VecEnv wrapper that shows the learner each agent's observation with its
-neighbour slots pooled into one (:mod:`quadformation.task.pooling` says what the
-pooled slot holds and why).
+neighbour slots pooled into one, or into two split by hops to the leader
+(:mod:`quadformation.task.pooling` says what the pooled slots hold and why).
 
 Wraps an agents-as-rows VecEnv of :func:`~quadformation.make_sb3_vec_env`, or any
 wrapper of one that keeps its observation first (the residual wrapper, the action
@@ -22,24 +22,31 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .. import _obs_layout as L
 from ..policies.analytic import _core
-from ..task.pooling import pool_slots
+from ..task.pooling import SlotPooling
 
 
 class PooledVecEnv(VecEnvWrapper):
-    """``venv``'s observations through :func:`~quadformation.task.pooling.pool_slots`."""
+    """``venv``'s observations through :func:`~quadformation.task.pooling.pool_slots`.
 
-    def __init__(self, venv: Any) -> None:
-        self.layout = _core(venv).layout
+    ``pooling``: ``"sum"`` (one slot) or ``"hop"`` (two, split by hops to the
+    leader; the scenario must have one communication graph).
+    """
+
+    def __init__(self, venv: Any, pooling: str = "sum") -> None:
+        core = _core(venv)
+        self.pool = SlotPooling(core.scenario, core.layout, pooling)
         inner = venv.observation_space
-        low, high = pool_slots(inner.low, self.layout), pool_slots(inner.high, self.layout)
-        slot = slice(self.layout.neighbours, self.layout.neighbours + L.SLOT)
-        low[slot], high[slot] = -np.inf, np.inf  # a sum of K bounded errors
-        for k in (L.SLOT_MASK, L.SLOT_WEIGHT):
-            low[slot.start + k], high[slot.start + k] = 0.0, 1.0
+        low, high = self.pool(inner.low, 0), self.pool(inner.high, 0)
+        start = core.layout.neighbours
+        for s in range(self.pool.pooled.max_in_degree):
+            slot = slice(start + s * L.SLOT, start + (s + 1) * L.SLOT)
+            low[slot], high[slot] = -np.inf, np.inf  # a sum of K bounded errors
+            for k in (L.SLOT_MASK, L.SLOT_WEIGHT):
+                low[slot.start + k], high[slot.start + k] = 0.0, 1.0
         super().__init__(venv, observation_space=spaces.Box(low, high, dtype=inner.dtype))
 
     def reset(self) -> np.ndarray:
-        return pool_slots(self.venv.reset(), self.layout)
+        return self.pool(self.venv.reset())
 
     def step_async(self, actions: np.ndarray) -> None:
         self.venv.step_async(actions)
@@ -49,8 +56,8 @@ class PooledVecEnv(VecEnvWrapper):
         for r in np.flatnonzero(dones):
             terminal = infos[r].get("terminal_observation")
             if terminal is not None:
-                infos[r]["terminal_observation"] = pool_slots(terminal, self.layout)
-        return pool_slots(obs, self.layout), rew, dones, infos
+                infos[r]["terminal_observation"] = self.pool(terminal, r)
+        return self.pool(obs), rew, dones, infos
 
 
 __all__ = ["PooledVecEnv"]

@@ -17,7 +17,7 @@ import numpy as np
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from ..task.memory import WIDTH, Memory, check_seconds
-from ..task.pooling import pool_slots, pooled_layout
+from ..task.pooling import SlotPooling, pooled_layout
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -104,7 +104,8 @@ class SB3Policy:
     observation (:mod:`~quadformation.task.memory`), advanced at every step as
     in training; None: it does not read that feature.
     ``pooled``: π reads the observation with its neighbour slots summed into one
-    (:mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
+    (True or ``"sum"``) or into two split by hops to the leader (``"hop"``;
+    :mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
     then unused: the pooled view has no data ages).
     """
 
@@ -120,10 +121,12 @@ class SB3Policy:
         gate_radius: float | None = None,
         leak_seconds: float | None = None,
         filter_seconds: float | None = None,
-        pooled: bool = False,
+        pooled: bool | str = False,
     ) -> None:
         self.model = model
         self.pooled = pooled
+        pooling = "sum" if pooled is True else pooled
+        self._pool = SlotPooling(core.scenario, core.layout, pooling) if pooling else None
         self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
         self._layout = core.layout
         self.seen = seen
@@ -155,8 +158,8 @@ class SB3Policy:
             self.memory.reset(rows)
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-        if self.pooled:
-            obs = pool_slots(obs, self._layout)
+        if self._pool is not None:
+            obs = self._pool(obs, rows)
         elif self.seen is not None:
             obs = obs[:, : self.seen]
         if self.memory is not None:
@@ -274,8 +277,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
             None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
         )
     pooled = meta.get("pooled_slots", False)
-    if not isinstance(pooled, bool):
-        raise ValueError(f"{where}: pooled_slots={pooled!r}, expected true or false")
+    if not isinstance(pooled, bool) and pooled != "hop":
+        raise ValueError(f'{where}: pooled_slots={pooled!r}, expected true, false or "hop"')
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
@@ -283,7 +286,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     # A model trained without [comms] reads a comms scenario's observation without
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
-    given = pooled_layout(lay).size if pooled else lay.size
+    pooling = "sum" if pooled is True else pooled
+    given = pooled_layout(lay, pooling).size if pooled else lay.size
     if shape != (given,) and (seen is None or pooled):
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {full}"

@@ -103,13 +103,16 @@ class ObsLayout:
         out["neighbours"] = out["neighbours"].reshape(*obs.shape[:-1], self.max_in_degree, SLOT)
         return out
 
-    def consensus_errors(self, obs: np.ndarray) -> np.ndarray:
+    def consensus_errors(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
         """Σ_k mask_k·a_ik·(position_error_k, velocity_error_k) of observations
         (..., size), in their dtype: (..., 6), the neighbour part of the agent's
-        consensus errors (m, then m/s)."""
-        slots = self.split(obs)["neighbours"]  # (..., K, SLOT)
-        gain = (slots[..., L.SLOT_MASK] * slots[..., L.SLOT_WEIGHT])[..., None]
-        return (gain * slots[..., L.SLOT_POSITION : L.SLOT]).sum(axis=-2)
+        consensus errors (m, then m/s). ``slots``: (..., K) bool, sum only those
+        (None: all)."""
+        view = self.split(obs)["neighbours"]  # (..., K, SLOT)
+        gain = view[..., L.SLOT_MASK] * view[..., L.SLOT_WEIGHT]
+        if slots is not None:
+            gain = np.where(slots, gain, 0)
+        return (gain[..., None] * view[..., L.SLOT_POSITION : L.SLOT]).sum(axis=-2)
 
     def noise_std(self, noise: object) -> FloatArray:
         """Per-entry noise standard deviation (size,) for a ``SensorNoise``."""
