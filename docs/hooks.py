@@ -776,6 +776,9 @@ _LIVE = {
     "<!-- live:residual-centroid-weight-validation -->": lambda: benchmark_results_table(
         "residual_centroid_weight_validation"
     ),
+    "<!-- live:residual-hop-validation -->": lambda: benchmark_results_table(
+        "residual_hop_validation"
+    ),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
     "<!-- live:ippo-integral-validation -->": lambda: benchmark_results_table(

@@ -284,16 +284,54 @@ def _fly(name: str, order: list[int]) -> np.ndarray:
     return np.stack(states)[:, back]
 
 
+def _acts_along_the_expert(name: str, order: list[int]) -> np.ndarray:
+    """The first-step actions (steps, n, 3) of ``name`` at each state of the
+    expert's rollout on the chain numbered by ``order``, in the base numbering's
+    agent order (the policy is reset before each, so each is a function of that
+    state's observation alone)."""
+    from quadformation.policies.sb3 import weights_path
+
+    core = qf.make_vec_core(_chain_spec(order), num_envs=1)
+    expert, learned = qf.ExpertPolicy(core), load_sb3(weights_path(name), core, None)
+    obs = core.reset(seed=0).reshape(core.n_agents, -1)
+    acts = []
+    for _ in range(100):
+        learned.reset()
+        acts.append(learned.act(obs))
+        obs = core.step(expert.act(obs)[None])[0].reshape(core.n_agents, -1)
+    return np.stack(acts)[:, np.argsort(order)]
+
+
+def test_the_shipped_residual_acts_the_same_on_a_renumbered_team() -> None:
+    """On the same states (the expert flies both numberings to the same bits), the
+    shipped residual's actions are renumbered with the agents and change by no
+    more than float32 rounding. Its hop view is the same bits in both numberings;
+    the network's products move in the last bits with a row's place in the batch.
+    A per-slot model (``ippo``) is the control: its actions change."""
+    pytest.importorskip("stable_baselines3")
+    base, outward = [0, 1, 2, 3, 4], [2, 1, 3, 0, 4]  # outward: from the leader on
+    pooled = (
+        _acts_along_the_expert("residual-ppo", base),
+        _acts_along_the_expert("residual-ppo", outward),
+    )
+    assert np.abs(pooled[0]).max() > 0.1  # it acts
+    np.testing.assert_allclose(pooled[1], pooled[0], rtol=0, atol=1e-6)
+    slots = _acts_along_the_expert("ippo", base), _acts_along_the_expert("ippo", outward)
+    assert np.abs(slots[1] - slots[0]).max() > 1e-2  # 4 orders above; here 9 % of the box
+
+
 def test_the_pooled_residual_flies_a_renumbered_team_the_same_way() -> None:
-    """The shipped residual reads pooled slots: renumbering the agents renumbers its
-    rollout and changes nothing else. A per-slot model (``ippo``) is the control:
-    its rollout changes with the numbering."""
+    """Flown closed-loop, renumbering the agents renumbers the shipped residual's
+    rollout: the positions stay within 1 mm for the 1 s (a hundredth of the 0.1 m
+    by which the per-slot control, ``ippo``, must part). Not to the last bits: the
+    expert's observer (20) steps d̂ by k2·h·sign(x − x̂), so the closed loop is
+    discontinuous, and the network's float32 rounding (the test above) can move a
+    sign change by one step; the two rollouts then differ by that step (here from
+    0.28 s on, by up to 1e-4 m in position and 1e-2 rad/s in rate)."""
     pytest.importorskip("stable_baselines3")
     base, outward = [0, 1, 2, 3, 4], [2, 1, 3, 0, 4]  # outward: from the leader on
     pooled = _fly("residual-ppo", base), _fly("residual-ppo", outward)
     assert np.abs(pooled[0][-1, :, :3] - pooled[0][0, :, :3]).max() > 0.1  # it moved
-    # The float32 observations sum the same errors in another order: the last bits
-    # move (here by 3e-6 rad/s in the rates and 3e-8 m in the positions), no more.
-    np.testing.assert_allclose(pooled[1], pooled[0], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(pooled[1][..., :3], pooled[0][..., :3], rtol=0, atol=1e-3)
     slots = _fly("ippo", base), _fly("ippo", outward)
     assert np.abs(slots[1] - slots[0])[..., :3].max() > 0.1  # metres apart within 1 s
