@@ -5,7 +5,7 @@ with one shared policy over every agent of every env (the SB3 VecEnv presents
 agents as rows). From scratch (``--scratch``): action = π(o), held for ``--hold``
 periods (default 1: every period).
 
-    python baselines/train_residual.py --threads 1     # the shipped residual-ppo (defaults)
+    python baselines/train_residual.py --pooled hop --threads 1   # the shipped residual-ppo
     python baselines/train_residual.py --scratch --policy error --hold 5 --gamma 0.995 \
         --reward-shape bounded --error-scale 1 --reward-mode local --timesteps 25000000 \
         --log-std-init -2.5 --lr 3e-4 --n-steps 256 --epochs 5 --error-integral 5 \
@@ -15,12 +15,19 @@ periods (default 1: every period).
         --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo
 
-The defaults are the shipped residual's (``--seed 0``; the shipped seeds 1 and 2
-differ only in ``--seed``): the 'error' actor of ``quadformation.policies.learn``
-(zero at the formation), each residual held for 10 control periods, scale 0.75 of
-the action box, faded out below 0.5 m of observed position error
-(``--gate-radius``), on the training scenario's expert (the ``default`` preset).
+The defaults with ``--pooled hop`` are the shipped residual's (``--seed 0``; the
+shipped seeds 1 and 2 differ only in ``--seed``): the 'error' actor of
+``quadformation.policies.learn`` (zero at the formation), each residual held for
+10 control periods, scale 0.75 of the action box, faded out below 0.5 m of
+observed position error
+(``--gate-radius``), on the training scenario's expert (the ``default`` preset),
+reading its neighbours pooled into two sums split by hops to the leader.
 docs/benchmark.md tells why.
+
+``--threads N`` sets both torch's threads and numba's (the env's kernels for 64
+envs or more run on numba's threads, which share torch's OpenMP pool). With
+``--threads 1``, seeds run side by side on a 2-core machine each at about the
+speed of one alone.
 
 Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
 and a training log (progress.csv; TensorBoard with --tensorboard). Uses only the
@@ -35,6 +42,7 @@ import sys
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 from stable_baselines3 import PPO
@@ -149,7 +157,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "default of a bare --pooled), or into two split by hops to the leader ('hop')\n"
         "(quadformation.task.pooling): the model then runs on any graph and numbering",
     )
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=2,
+        help="torch's and numba's threads (default 2; 1 to run seeds side by side)",
+    )
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
     p.add_argument("--tensorboard", action="store_true")
     return p.parse_args(argv)
@@ -205,7 +218,20 @@ def main(argv: list[str] | None = None) -> int:
         args.hold = 1 if args.scratch else 10
     if args.policy is None:
         args.policy = "mlp" if args.scratch else "error"
+    if args.threads < 1:
+        raise SystemExit(f"--threads={args.threads}: must be >= 1")
     torch.set_num_threads(args.threads)
+    # The env's threaded kernels size the OpenMP pool torch shares to numba's
+    # thread count at every step; numba's pool cannot grow past its start size.
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        return _train(args)
+    finally:  # a caller in the same process (the tests) keeps its own setting
+        numba.set_num_threads(before)
+
+
+def _train(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     # Episode lengths differ per env (uniform in [T/2, T]) so that the batch does

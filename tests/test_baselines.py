@@ -391,6 +391,8 @@ def test_the_training_script_ships_a_model_that_reads_its_memory(tmp_path: Path)
         train.main(["--error-integral", "5", "--out", str(tmp_path / "r.zip")])
     with pytest.raises(SystemExit, match=r"--disturbance-estimate=-1.0: must be finite and >= 0"):
         train.main(["--scratch", "--disturbance-estimate", "-1", "--out", str(tmp_path / "r.zip")])
+    with pytest.raises(SystemExit, match=r"--threads=0: must be >= 1"):
+        train.main(["--threads", "0", "--out", str(tmp_path / "r.zip")])
 
 
 @pytest.mark.parametrize(("flag", "meta_value"), [([], True), (["hop"], "hop")])
