@@ -154,7 +154,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         choices=POOLINGS,
         help="the learner sees each agent's neighbour slots summed into one ('sum', the\n"
-        "default of a bare --pooled), or into two split by hops to the leader ('hop')\n"
+        "default of a bare --pooled), or into two split by hops to the leader ('hop';\n"
+        "'hop_normalised' divides them by the agent's heard weight, as the expert does)\n"
         "(quadformation.task.pooling): the model then runs on any graph and numbering",
     )
     p.add_argument(

@@ -782,6 +782,9 @@ _LIVE = {
     "<!-- live:residual-hop-cw2-validation -->": lambda: benchmark_results_table(
         "residual_hop_cw2_validation"
     ),
+    "<!-- live:residual-hop-normalised-validation -->": lambda: benchmark_results_table(
+        "residual_hop_normalised_validation"
+    ),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
     "<!-- live:ippo-integral-validation -->": lambda: benchmark_results_table(

@@ -112,7 +112,9 @@ def test_each_slot_counts_with_its_weight_and_a_deaf_agent_gets_a_zero_slot() ->
     assert np.all(slot == 0)
 
 
-@pytest.mark.parametrize(("pooling", "meta"), [("sum", True), ("hop", "hop")])
+@pytest.mark.parametrize(
+    ("pooling", "meta"), [("sum", True), ("hop", "hop"), ("hop_normalised", "hop_normalised")]
+)
 def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_same(
     pooling: str, meta: bool | str
 ) -> None:
@@ -136,7 +138,7 @@ def test_the_wrapper_pools_what_the_learner_sees_and_a_loaded_policy_does_the_sa
     # Each row's terminal observation is pooled as its own agent's (the hop view's
     # groups differ from agent to agent).
     slot0 = terminal[:, train.core.layout.neighbours + L.SLOT_MASK]
-    want = {"sum": [1] * 6, "hop": [0, 1, 1] * 2}[pooling]
+    want = [1] * 6 if pooling == "sum" else [0, 1, 1] * 2
     np.testing.assert_array_equal(slot0, want)
     assert all(learner.observation_space.contains(row) for row in seen_in_training[1])
 
@@ -232,12 +234,41 @@ def test_the_hop_view_splits_the_sum_by_the_leader_side_and_ignores_the_numberin
     np.testing.assert_allclose(views[1], views[0], rtol=1e-6, atol=1e-6)
 
 
+def test_the_normalised_hop_view_weighs_its_inputs_as_the_expert_does() -> None:
+    """``hop_normalised``: the hop view's sums, and the leader errors times b_i,
+    over the agent's heard weight b_i + Σ a_ik (2, 2 and 1 in the paper's chain,
+    5 at the star's hub, 1 at its leaves); the rest is unchanged."""
+    for name, totals in (("paper", [2, 2, 1]), ("heldout_star5_gusts", [5, 1, 1, 1, 1])):
+        core, obs = _stepped(name, num_envs=1)
+        hop = SlotPooling(core.scenario, core.layout, "hop")
+        norm = SlotPooling(core.scenario, core.layout, "hop_normalised")
+        a, b = hop(obs), norm(obs)
+        assert a.shape == b.shape
+        total = np.asarray(totals, np.float32)[:, None]
+        start = hop.pooled.neighbours
+        for slot in range(2):
+            err = slice(start + slot * L.SLOT + L.SLOT_POSITION, start + (slot + 1) * L.SLOT)
+            np.testing.assert_allclose(b[:, err], a[:, err] / total, rtol=1e-6)
+        parts = hop.pooled.parts()
+        lead = slice(parts["leader_error"].start, parts["leader_velocity"].stop)
+        weight = a[:, parts["leader_weight"]]
+        np.testing.assert_allclose(b[:, lead], a[:, lead] * weight / total, rtol=1e-6)
+        assert np.any(a[:, lead] != 0) and np.any(weight != 1)  # the scaling was exercised
+        rest = np.ones(a.shape[1], bool)
+        rest[lead] = False
+        for slot in range(2):
+            rest[start + slot * L.SLOT + L.SLOT_POSITION : start + (slot + 1) * L.SLOT] = False
+        np.testing.assert_array_equal(b[:, rest], a[:, rest])
+
+
 def test_the_hop_view_refuses_a_switching_graph() -> None:
     core = qf.make_vec_core("faults_switching", num_envs=1)
     with pytest.raises(ValueError, match=r"'faults_switching': pooling='hop' needs one .*has 3"):
         SlotPooling(core.scenario, core.layout, "hop")
     SlotPooling(core.scenario, core.layout, "sum")  # the one sum reads any graph
-    with pytest.raises(ValueError, match=r"pooling='mean', expected one of \('sum', 'hop'\)"):
+    with pytest.raises(
+        ValueError, match=r"pooling='mean', expected one of \('sum', 'hop', 'hop_normalised'\)"
+    ):
         SlotPooling(core.scenario, core.layout, "mean")
 
 

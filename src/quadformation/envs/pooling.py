@@ -22,21 +22,24 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from .. import _obs_layout as L
 from ..policies.analytic import _core
-from ..task.pooling import SlotPooling
+from ..task.pooling import SlotPooling, pool_slots
 
 
 class PooledVecEnv(VecEnvWrapper):
     """``venv``'s observations through :func:`~quadformation.task.pooling.pool_slots`.
 
-    ``pooling``: ``"sum"`` (one slot) or ``"hop"`` (two, split by hops to the
-    leader; the scenario must have one communication graph).
+    ``pooling``: ``"sum"`` (one slot), ``"hop"`` or ``"hop_normalised"`` (two, split
+    by hops to the leader; the scenario must have one communication graph).
     """
 
     def __init__(self, venv: Any, pooling: str = "sum") -> None:
         core = _core(venv)
         self.pool = SlotPooling(core.scenario, core.layout, pooling)
         inner = venv.observation_space
-        low, high = self.pool(inner.low, 0), self.pool(inner.high, 0)
+        # Bounds: the view of the bounds, unnormalised (the normalisation only
+        # shrinks the entries it scales, by b_i/(d_i + b_i) and 1/(d_i + b_i)).
+        up = None if self.pool.upstream is None else self.pool.upstream[0]
+        low, high = pool_slots(inner.low, core.layout, up), pool_slots(inner.high, core.layout, up)
         start = core.layout.neighbours
         for s in range(self.pool.pooled.max_in_degree):
             slot = slice(start + s * L.SLOT, start + (s + 1) * L.SLOT)

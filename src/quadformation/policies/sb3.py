@@ -17,7 +17,7 @@ import numpy as np
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from ..task.memory import WIDTH, Memory, check_seconds
-from ..task.pooling import SlotPooling, pooled_layout
+from ..task.pooling import POOLINGS, SlotPooling, pooled_layout
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -104,8 +104,8 @@ class SB3Policy:
     observation (:mod:`~quadformation.task.memory`), advanced at every step as
     in training; None: it does not read that feature.
     ``pooled``: π reads the observation with its neighbour slots summed into one
-    (True or ``"sum"``) or into two split by hops to the leader (``"hop"``;
-    :mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
+    (True or ``"sum"``), or into two split by hops to the leader (``"hop"``,
+    ``"hop_normalised"``; :mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
     then unused: the pooled view has no data ages).
     """
 
@@ -277,8 +277,10 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
             None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
         )
     pooled = meta.get("pooled_slots", False)
-    if not isinstance(pooled, bool) and pooled != "hop":
-        raise ValueError(f'{where}: pooled_slots={pooled!r}, expected true, false or "hop"')
+    if not isinstance(pooled, bool) and pooled not in POOLINGS[1:]:
+        raise ValueError(
+            f"{where}: pooled_slots={pooled!r}, expected true, false or one of {POOLINGS[1:]}"
+        )
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full

@@ -30,6 +30,13 @@ graph (:func:`hops_to_leader`: 0 for an agent with b_i > 0, else one more
 than its nearest in-neighbour), a static fact of the graph that each agent
 learns once from its neighbours. It needs one graph: a scenario whose
 ``[comms.switching]`` changes the graph is refused.
+
+**Normalised** (``pooling="hop_normalised"``). The hop view's sums grow with
+the number of neighbours in a group (a star's hub sums all its leaves). This
+view divides them, and the leader error and leader velocity error times b_i,
+by the agent's heard weight b_i + Σ_k mask_k·a_ik: the weights the expert's
+``default`` law gives its terms (row-stochastic: ``consensus_weights = "normalised"``),
+so every input reads on the scale of one neighbour whatever the degree.
 """
 
 from __future__ import annotations
@@ -41,8 +48,9 @@ import numpy as np
 from .. import _obs_layout as L
 from .observation import ObsLayout
 
-#: The pooled views: one sum, or two split by hops to the leader.
-POOLINGS = ("sum", "hop")
+#: The pooled views: one sum, two split by hops to the leader, and those two with
+#: the expert's normalisation.
+POOLINGS = ("sum", "hop", "hop_normalised")
 
 
 def check_pooling(pooling: Any, where: str) -> str:
@@ -54,7 +62,7 @@ def check_pooling(pooling: Any, where: str) -> str:
 
 def pooled_layout(layout: ObsLayout, pooling: str = "sum") -> ObsLayout:
     """The layout of :func:`pool_slots`'s output for observations of ``layout``."""
-    slots = 2 if check_pooling(pooling, "pooling") == "hop" else 1
+    slots = 1 if check_pooling(pooling, "pooling") == "sum" else 2
     return ObsLayout(slots, layout.action_dim, layout.absolute, comms=False)
 
 
@@ -95,14 +103,18 @@ def upstream_slots(scenario: Any) -> np.ndarray:
 
 
 def pool_slots(
-    obs: np.ndarray, layout: ObsLayout, upstream: np.ndarray | None = None
+    obs: np.ndarray,
+    layout: ObsLayout,
+    upstream: np.ndarray | None = None,
+    normalise: bool = False,
 ) -> np.ndarray:
     """Observations (..., layout.size + extra) as (..., pooled_layout(layout).size + extra),
     in ``obs``'s dtype (the module docstring says what the pooled slots hold).
 
     ``upstream``: None for one pooled slot; for the hop view, each row's slots
     that hold a neighbour nearer the leader, (..., K) bool broadcast against the
-    rows (:func:`upstream_slots`, indexed by each row's agent).
+    rows (:func:`upstream_slots`, indexed by each row's agent). ``normalise``:
+    divide the sums, and the leader errors times b_i, by b_i + Σ heard a_ik.
     """
     obs = np.asarray(obs)
     if obs.shape[-1] < layout.size:
@@ -118,12 +130,25 @@ def pool_slots(
         near = np.broadcast_to(np.asarray(upstream, dtype=bool), heard.shape)
         groups = [near, ~near]
     kept = [head[..., : layout.neighbours]]
+    scale = 1
+    if normalise:
+        parts = layout.split(head)
+        b = parts["leader_weight"][..., 0]
+        slots = parts["neighbours"]
+        total = b + np.where(heard, slots[..., L.SLOT_WEIGHT], 0).sum(axis=-1)
+        scale = np.where(total > 0, 1 / np.where(total > 0, total, 1), 1).astype(obs.dtype)
+        fixed = kept[0].copy()
+        lead = layout.parts()
+        lead = slice(lead["leader_error"].start, lead["leader_velocity"].stop)
+        fixed[..., lead] *= (b * scale)[..., None]
+        kept = [fixed]
+        scale = scale[..., None]
     for group in groups:
         anyone = (heard if group is None else heard & group).any(axis=-1).astype(obs.dtype)
         pooled = np.zeros((*obs.shape[:-1], L.SLOT), obs.dtype)
         pooled[..., L.SLOT_MASK] = anyone
         pooled[..., L.SLOT_WEIGHT] = anyone
-        pooled[..., L.SLOT_POSITION :] = layout.consensus_errors(head, group)
+        pooled[..., L.SLOT_POSITION :] = scale * layout.consensus_errors(head, group)
         kept.append(pooled)
     if layout.absolute:
         kept.append(head[..., layout.absolute_start : layout.comms_start])
@@ -134,8 +159,8 @@ class SlotPooling:
     """:func:`pool_slots` for the agent rows of a batch of envs of one scenario
     (rows env-major: row r is agent ``r % n`` of env ``r // n``).
 
-    ``pooling``: ``"sum"`` or ``"hop"`` (:data:`POOLINGS`). ``layout``: the full
-    observation's; :attr:`pooled` is the output's.
+    ``pooling``: one of :data:`POOLINGS`. ``layout``: the full observation's;
+    :attr:`pooled` is the output's.
     """
 
     def __init__(self, scenario: Any, layout: ObsLayout, pooling: str) -> None:
@@ -143,7 +168,8 @@ class SlotPooling:
         self.layout = layout
         self.pooled = pooled_layout(layout, pooling)
         self.n_agents = scenario.n_agents
-        self.upstream = upstream_slots(scenario) if pooling == "hop" else None
+        self.upstream = None if pooling == "sum" else upstream_slots(scenario)
+        self.normalise = pooling == "hop_normalised"
 
     def __call__(self, obs: np.ndarray, rows: Any = None) -> np.ndarray:
         """``obs``: (R, size + extra) agent rows, or one row (size + extra,);
@@ -153,7 +179,8 @@ class SlotPooling:
         obs = np.asarray(obs)
         if rows is None:
             rows = np.arange(obs.shape[0]) if obs.ndim > 1 else 0
-        return pool_slots(obs, self.layout, self.upstream[np.asarray(rows) % self.n_agents])
+        upstream = self.upstream[np.asarray(rows) % self.n_agents]
+        return pool_slots(obs, self.layout, upstream, self.normalise)
 
 
 __all__ = [
