@@ -340,6 +340,61 @@ def test_model_metadata_is_validated(sb3_model: Path, tmp_path: Path) -> None:
         bm.resolve_policy(bad, star)
 
 
+def test_a_pair_that_cannot_run_stops_the_run_before_any_episode_or_is_left_out(
+    sb3_model: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A per-slot model on a scenario of another in-degree: the run names the pair
+    and its reason before any pair runs; ``skip_incompatible`` runs the rest and
+    lists the pair in ``skipped.json`` (and removes a list an earlier run left)."""
+    ran: list[tuple[str, str]] = []
+    run_pair = bm.run_pair
+
+    def recording(job: bm.PairJob, cache: dict | None = None) -> tuple:
+        ran.append((job.policy_label, job.scenario_label))
+        return run_pair(job, cache)
+
+    monkeypatch.setattr(bm, "run_pair", recording)
+    short = {"time": {"duration": 0.05}}
+    policies = {"tiny": sb3_model, "hover": "hover"}
+    with pytest.raises(
+        ValueError,
+        match=r"1 \(policy, scenario\) pair cannot run .*"
+        r"--skip-incompatible.*tiny on star_10: model .* expects observations",
+    ):
+        bm.run_benchmark(policies, "paper,star_10", episodes=1, out=tmp_path / "a",
+                         progress=False, overrides=short, plots=False)  # fmt: skip
+    assert ran == [] and not (tmp_path / "a").exists()
+    rows = bm.run_benchmark(policies, "paper,star_10", episodes=1, out=tmp_path / "b",
+                            progress=False, overrides=short, plots=False,
+                            skip_incompatible=True)  # fmt: skip
+    assert [(r["policy"], r["scenario"]) for r in rows] == ran == [
+        ("tiny", "paper"), ("hover", "paper"), ("hover", "star_10"),
+    ]  # fmt: skip
+    (listed,) = json.loads((tmp_path / "b" / "skipped.json").read_text(encoding="utf-8"))
+    assert (listed["policy"], listed["scenario"]) == ("tiny", "star_10")
+    assert "expects observations of shape" in listed["reason"]
+    bm.run_benchmark(policies, "paper", episodes=1, out=tmp_path / "b", progress=False,
+                     overrides=short, plots=False, skip_incompatible=True)  # fmt: skip
+    assert not (tmp_path / "b" / "skipped.json").exists()
+
+
+def test_the_cli_lists_the_pairs_it_left_out(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("stable_baselines3")
+    from quadformation.cli import main
+
+    argv = ["benchmark", "--policies", "hover,ippo", "--scenarios", "star_10", "--episodes",
+            "1", "--out", str(tmp_path), "--no-progress"]  # fmt: skip
+    assert main(argv) == 2
+    assert "--skip-incompatible" in capsys.readouterr().err
+    assert main([*argv, "--skip-incompatible"]) == 0
+    out = capsys.readouterr().out
+    assert "| star_10 | hover |" in out
+    assert "left out 1 (policy, scenario) pair that cannot run" in out
+    assert "ippo on star_10" in out
+
+
 def test_weights_path(monkeypatch: pytest.MonkeyPatch) -> None:
     # The shipped weights are in the checkout and in the wheel.
     for name, file in bm.LEARNED_POLICIES.items():

@@ -106,8 +106,18 @@ def _benchmark(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         backend=args.backend,
         address=args.address,
+        skip_incompatible=args.skip_incompatible,
     )
     print((Path(args.out) / "results.md").read_text())
+    skipped = Path(args.out) / "skipped.json"
+    if args.skip_incompatible and skipped.is_file():
+        pairs = json.loads(skipped.read_text(encoding="utf-8"))
+        print(
+            f"left out {len(pairs)} (policy, scenario) pair{'s' * (len(pairs) > 1)} that "
+            f"cannot run (the reasons: {skipped}):"
+        )
+        for pair in pairs:
+            print(f"  {pair['policy']} on {pair['scenario']}")
     return 0
 
 
@@ -246,6 +256,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="results/benchmark", help="output directory (default: %(default)s)"
     )
     _add_backend_arguments(b, "the (scenario, policy) pairs")
+    b.add_argument(
+        "--skip-incompatible",
+        action="store_true",
+        help="leave out the pairs whose model cannot read the scenario's observations "
+        "(another in-degree or action mode), listed in OUT/skipped.json; without it "
+        "the run stops before any episode, naming them",
+    )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_benchmark)
 

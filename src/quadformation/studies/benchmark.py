@@ -110,6 +110,7 @@ import numpy as np
 
 from ..codes import CRASH_REASONS
 from ..envs.core import build_core as make_core
+from ..policies.analytic import POLICIES
 from ..policies.base import BatchPolicy, CallablePolicy  # noqa: F401  (re-exported)
 from ..policies.registry import _check_policy_spec, _policy_label, resolve_policy
 from ..policies.sb3 import (  # noqa: F401  (re-exported: the benchmark's names before 0.2)
@@ -411,6 +412,35 @@ def run_pair(job: PairJob, cache: dict[Path, Any] | None = None) -> tuple[dict[s
     return row, curves
 
 
+def incompatible_pairs(
+    jobs: Sequence[PairJob], cache: dict[Path, Any] | None = None
+) -> list[dict[str, str]]:
+    """The pairs of ``jobs`` whose learned model cannot run on the scenario:
+    ``[{"policy", "scenario", "reason"}]``, the reason the loader's message.
+
+    Each model named by a job (a shipped name or a model file) is loaded on a
+    one-env core of each scenario, as :func:`run_pair` will load it; analytic
+    policies and callables run on any scenario and are not checked. Without
+    stable-baselines3 nothing is checked here (the pair then fails when it runs).
+    ``cache``: the models loaded so far, by path (filled in; see :func:`run_pair`).
+    """
+    cache = {} if cache is None else cache
+    bad = []
+    for job in jobs:
+        spec = job.policy
+        if not isinstance(spec, str | Path) or (isinstance(spec, str) and spec in POLICIES):
+            continue
+        try:
+            resolve_policy(spec, make_core(job.scenario, 1), _cache=cache)
+        except ImportError:
+            continue
+        except ValueError as exc:
+            bad.append(
+                {"policy": job.policy_label, "scenario": job.scenario_label, "reason": str(exc)}
+            )
+    return bad
+
+
 def run_benchmark(
     policies: Sequence[Any] | Mapping[str, Any],
     scenarios: str | Sequence[str | Path | Scenario],
@@ -423,6 +453,7 @@ def run_benchmark(
     plots: bool = True,
     backend: str = "local",
     address: str | None = None,
+    skip_incompatible: bool = False,
 ) -> list[dict[str, Any]]:
     """Benchmark ``policies`` on ``scenarios``; returns one row per (scenario, policy).
 
@@ -445,6 +476,12 @@ def run_benchmark(
         address: the Ray cluster to join (``ray.init(address=...)``; ``"auto"``
             on a node of a running cluster); None starts a local Ray, unless
             one is already initialised. Only with ``backend="ray"``.
+        skip_incompatible: before any episode runs, every learned model is loaded
+            on every scenario (:func:`incompatible_pairs`); a model that cannot
+            read a scenario's observations (another in-degree, action mode or
+            observation part) fails the whole run with every such pair and its
+            reason, unless this is True: the run then leaves those pairs out,
+            logs them and writes them to ``skipped.json`` in ``out``.
 
     Rows: ``{"policy", "scenario", "episodes", "seed", "n_agents", "duration",
     <metric>: {"mean", "ci95": [lo, hi]} for each of METRICS, "per_episode": [...]}``.
@@ -479,6 +516,20 @@ def run_benchmark(
             for label, spec in labelled
         )
 
+    models: dict[Path, Any] = {}  # loaded once, by the check and the local pairs
+    skipped = incompatible_pairs(jobs, models)
+    if skipped and not skip_incompatible:
+        raise ValueError(
+            f"{len(skipped)} (policy, scenario) pair{'s' * (len(skipped) > 1)} cannot run "
+            "(skip_incompatible=True, or --skip-incompatible, leaves them out): "
+            + "; ".join(f"{s['policy']} on {s['scenario']}: {s['reason']}" for s in skipped)
+        )
+    if skipped:
+        for s in skipped:
+            log.warning("benchmark: skipped %s on %s: %s", s["policy"], s["scenario"], s["reason"])
+        left_out = {(s["policy"], s["scenario"]) for s in skipped}
+        jobs = [j for j in jobs if (j.policy_label, j.scenario_label) not in left_out]
+
     bar = _progress(len(jobs), progress)
 
     def done(job: PairJob) -> None:
@@ -491,7 +542,7 @@ def run_benchmark(
     try:
         with progress_bars.showing_compiles(bar):
             # Local pairs share one process, so they share the loaded models too.
-            fn = functools.partial(run_pair, cache={}) if backend == "local" else run_pair
+            fn = functools.partial(run_pair, cache=models) if backend == "local" else run_pair
             results = backends.run(fn, jobs, backend=backend, address=address, done=done)
     finally:
         if bar is not None:
@@ -502,6 +553,11 @@ def run_benchmark(
     }
     if out is not None:
         write_results(rows, out)
+        listed = Path(out) / "skipped.json"
+        if skipped:
+            listed.write_text(json.dumps(skipped, indent=2) + "\n", encoding="utf-8")
+        else:  # not one left by an earlier run into the same folder
+            listed.unlink(missing_ok=True)
         if plots:
             write_plots(rows, curves, Path(out) / "plots")
     return rows
