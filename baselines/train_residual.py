@@ -89,6 +89,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "the residual fades out below this observed position error (default: 0.5;\n"
         "0 for no gate)",
     )
+    p.add_argument(
+        "--followers-only",
+        action="store_true",
+        help="the residual acts only on agents without a leader link (b_i = 0);\n"
+        "the leader-linked agents fly the expert (ResidualVecEnv followers_only)",
+    )
     p.add_argument("--episode-seconds", type=float, default=20.0, help="training episode length")
     p.add_argument("--n-steps", type=int, default=128)
     p.add_argument("--batch-size", type=int, default=8192)
@@ -259,6 +265,8 @@ def _train(args: argparse.Namespace) -> int:
             raise SystemExit(f"{flag}={value}: must be finite and >= 0 (s)")
         if value and not args.scratch:
             raise SystemExit(f"{flag} applies with --scratch only (the expert reads raw obs)")
+    if args.followers_only and args.scratch:
+        raise SystemExit("--followers-only applies to the residual only (not with --scratch)")
     leak, tau_d = args.error_integral or None, args.disturbance_estimate or None
     memory = leak is not None or tau_d is not None
     if memory:
@@ -275,6 +283,7 @@ def _train(args: argparse.Namespace) -> int:
             penalty=args.penalty,
             hold=args.hold,
             gate_radius=args.gate_radius or None,
+            followers_only=args.followers_only,
         )
     )
     if args.pooled:  # outermost: the expert, the gate and the memory read the full view
@@ -349,6 +358,7 @@ def _train(args: argparse.Namespace) -> int:
         "error_integral": None if leak is None else {"leak_seconds": leak},
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
         "pooled_slots": {None: None, "sum": True}.get(args.pooled, args.pooled),
+        "followers_only": args.followers_only or None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
@@ -363,7 +373,7 @@ def _train(args: argparse.Namespace) -> int:
         del meta["scale"]
         del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
-    for entry in ("error_integral", "disturbance_estimate", "pooled_slots"):
+    for entry in ("error_integral", "disturbance_estimate", "pooled_slots", "followers_only"):
         if meta[entry] is None:
             del meta[entry]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")

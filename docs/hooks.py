@@ -785,6 +785,9 @@ _LIVE = {
     "<!-- live:residual-hop-normalised-validation -->": lambda: benchmark_results_table(
         "residual_hop_normalised_validation"
     ),
+    "<!-- live:residual-followers-validation -->": lambda: benchmark_results_table(
+        "residual_followers_validation"
+    ),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
     "<!-- live:ippo-integral-validation -->": lambda: benchmark_results_table(

@@ -186,6 +186,49 @@ def test_a_gated_residual_fades_out_at_the_formation_and_acts_in_full_far_from_i
     np.testing.assert_array_equal(combine_residual(base, pi, 0.2, gate), base)
 
 
+def test_a_followers_only_residual_leaves_the_leader_linked_agents_to_the_expert(
+    tmp_path: Path,
+) -> None:
+    """``followers_only``: the residual is multiplied by the follower mask (1 where
+    b_i = 0), so in the paper's chain agent 0 (b_0 = 1) flies the expert exactly;
+    a loaded model whose JSON says so does the same, and the key is checked."""
+    from quadformation.policies import follower_mask
+    from quadformation.policies.sb3 import read_model_metadata
+
+    kw = {"time": {"duration": 1.0}}
+    res = ResidualVecEnv(
+        qf.make_sb3_vec_env("paper", num_envs=2, **kw), scale=0.2, followers_only=True
+    )
+    ref = qf.make_sb3_vec_env("paper", num_envs=2, **kw)
+    res.seed(1)
+    ref.seed(1)
+    obs_r, obs_e = res.reset(), ref.reset()
+    np.testing.assert_array_equal(follower_mask(obs_e, ref.core.layout), [0, 1, 1] * 2)
+    expert = qf.ExpertPolicy(ref)
+    pi = np.full((6, 3), 0.5, np.float32)
+    mask = np.array([0, 1, 1] * 2, np.float32)[:, None]
+    for _ in range(10):
+        obs_r, *_ = res.step(pi)
+        obs_e, *_ = ref.step(np.clip(expert.act(obs_e) + 0.2 * mask * pi, -1, 1))
+        np.testing.assert_array_equal(obs_r, obs_e)
+    with pytest.raises(ValueError, match=r"followers_only='yes': expected True or False"):
+        ResidualVecEnv(ref, followers_only="yes")
+    meta = tmp_path / "m.json"
+    meta.write_text(json.dumps({"kind": "residual", "scale": 1.0, "followers_only": 1}))
+    with pytest.raises(ValueError, match=r"m.json.*followers_only=1, expected true or false"):
+        read_model_metadata(tmp_path / "m.zip")
+    # A loaded model acts the same way: agent 0's action is the expert's own.
+    from quadformation.policies.sb3 import load_sb3
+
+    PPO("MlpPolicy", ref, n_steps=8, batch_size=8, seed=0, device="cpu").save(tmp_path / "m.zip")
+    meta.write_text(json.dumps({"kind": "residual", "scale": 0.5, "followers_only": True}))
+    core = qf.make_vec_core("paper", num_envs=1)
+    rows = core.reset(seed=0).reshape(3, -1)
+    got, base = load_sb3(tmp_path / "m.zip", core, None).act(rows), qf.ExpertPolicy(core).act(rows)
+    np.testing.assert_array_equal(got[0], base[0])
+    assert np.abs(got[1:] - base[1:]).max() > 1e-3
+
+
 def test_gate_radius_is_checked_where_it_is_given(tmp_path: Path) -> None:
     from quadformation.policies.sb3 import read_model_metadata
 

@@ -27,6 +27,12 @@ observation, ``min(1, (e/gate_radius)²)`` with e the agent's observed position
 error, at every env step (inside a hold too). In steady state the expert then
 flies alone, and the residual cannot feed the sensors' noise back into the team.
 
+``followers_only`` (default False) multiplies it also by
+``policies.follower_mask``: the residual then acts only on agents without a
+leader link (b_i = 0, read from each agent's own observation), and the
+leader-linked agents, through which alone the team follows the reference,
+fly the expert.
+
 ``penalty`` (default 0) subtracts ``penalty · ‖π(o)‖²`` from each env step's
 reward: a training-time regulariser that keeps the residual at zero wherever it
 does not pay for itself (the steady state, where the expert is already accurate).
@@ -39,8 +45,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from ..policies import combine_residual, error_gate, make_policy
-from ..policies.analytic import _core, check_gate_radius
+from ..policies import combine_residual, make_policy
+from ..policies.analytic import _core, check_gate_radius, residual_gate
 from ..task.actions import as_real_array
 
 
@@ -130,8 +136,12 @@ class ResidualVecEnv(HoldVecEnv):
         penalty: float = 0.0,
         hold: int = 1,
         gate_radius: float | None = None,
+        followers_only: bool = False,
     ) -> None:
         self.gate_radius = check_gate_radius(gate_radius, "residual gate_radius")
+        if not isinstance(followers_only, bool):
+            raise ValueError(f"residual followers_only={followers_only!r}: expected True or False")
+        self.followers_only = followers_only
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale={scale!r}: must be finite and > 0")
         if not (np.isfinite(penalty) and penalty >= 0):
@@ -154,9 +164,8 @@ class ResidualVecEnv(HoldVecEnv):
 
     def _env_step(self, residual: np.ndarray) -> tuple[Any, ...]:
         assert self._obs is not None
-        gate = None
-        if self.gate_radius is not None:
-            gate = error_gate(self._obs, _core(self.venv).layout, self.gate_radius)
+        layout = _core(self.venv).layout
+        gate = residual_gate(self._obs, layout, self.gate_radius, self.followers_only)
         action = combine_residual(self.expert_action(), residual, self.scale, gate)
         obs, rew, dones, infos = super()._env_step(action)
         if self.penalty:

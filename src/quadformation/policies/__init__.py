@@ -17,6 +17,7 @@ from .analytic import (
     HoverPolicy,
     combine_residual,
     error_gate,
+    follower_mask,
     make_analytic,
 )
 from .base import AgentDictPolicy, BatchPolicy, CallablePolicy, act_on_agents
@@ -35,6 +36,7 @@ __all__ = [
     "act_on_agents",
     "combine_residual",
     "error_gate",
+    "follower_mask",
     "make_analytic",
     "make_policy",
     "policy_names",

@@ -146,6 +146,27 @@ def error_gate(obs: np.ndarray, layout: Any, radius: float) -> np.ndarray:
     return np.minimum(1.0, e2 / (radius * radius)).astype(np.float32)
 
 
+def follower_mask(obs: np.ndarray, layout: Any) -> np.ndarray:
+    """1 for an observation row of an agent without a leader link (b_i = 0, the
+    observation's ``leader_weight``), else 0: (R,) float32. A residual multiplied by
+    it acts on the followers only, and the leader-linked agents fly the expert."""
+    parts = layout.split(np.asarray(obs))
+    return (parts["leader_weight"][..., 0] == 0).astype(np.float32)
+
+
+def residual_gate(
+    obs: np.ndarray, layout: Any, radius: float | None, followers_only: bool
+) -> np.ndarray | None:
+    """The factor a residual is multiplied by, per row (R,) float32, or None for 1:
+    :func:`error_gate` with ``radius`` (None: no dead-zone), times
+    :func:`follower_mask` with ``followers_only``."""
+    gate = None if radius is None else error_gate(obs, layout, radius)
+    if followers_only:
+        mask = follower_mask(obs, layout)
+        gate = mask if gate is None else gate * mask
+    return gate
+
+
 def make_analytic(name: str, env: Any) -> Any:
     """A named analytic policy for ``env`` (one of ``POLICIES``)."""
     core = _core(env)

@@ -18,7 +18,7 @@ from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from ..task.memory import WIDTH, Memory, check_seconds
 from ..task.pooling import POOLINGS, SlotPooling, pooled_layout
-from .analytic import ExpertPolicy, check_gate_radius, combine_residual, error_gate
+from .analytic import ExpertPolicy, check_gate_radius, combine_residual, residual_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
 LEARNED_POLICIES = {
@@ -99,6 +99,8 @@ class SB3Policy:
     scenario's); a residual is only meaningful on top of the base it learned.
     ``gate_radius`` (m): the residual's dead-zone (:func:`~.analytic.error_gate`,
     evaluated every step on the current observation); None: no gate.
+    ``followers_only``: the residual acts only on agents without a leader link
+    (:func:`~.analytic.follower_mask`).
     ``leak_seconds``, ``filter_seconds``: π also reads each agent's leaky error
     integral (with that τ) and disturbance estimate (with that τ_d) after the
     observation (:mod:`~quadformation.task.memory`), advanced at every step as
@@ -122,7 +124,9 @@ class SB3Policy:
         leak_seconds: float | None = None,
         filter_seconds: float | None = None,
         pooled: bool | str = False,
+        followers_only: bool = False,
     ) -> None:
+        self.followers_only = followers_only
         self.model = model
         self.pooled = pooled
         pooling = "sum" if pooled is True else pooled
@@ -183,7 +187,7 @@ class SB3Policy:
         pi = self._pi
         if self.expert is None:
             return np.clip(pi, -1.0, 1.0)
-        gate = None if self.gate_radius is None else error_gate(obs, self._layout, self.gate_radius)
+        gate = residual_gate(obs, self._layout, self.gate_radius, self.followers_only)
         return combine_residual(self.expert.act(obs), pi, self.scale, gate)
 
 
@@ -238,6 +242,12 @@ def read_model_metadata(path: str | Path) -> dict[str, Any]:
         check_gate_radius(
             meta.get("gate_radius"), f"model metadata {str(meta_path)!r}: gate_radius"
         )
+        followers = meta.get("followers_only", False)
+        if not isinstance(followers, bool):
+            raise ValueError(
+                f"model metadata {str(meta_path)!r}: followers_only={followers!r}, "
+                "expected true or false"
+            )
     return {**meta, "kind": kind}
 
 
@@ -311,8 +321,9 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
     )
     gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
+    followers = bool(meta.get("followers_only", False)) and meta["kind"] == "residual"
     hold = int(meta.get("hold", 1))
     return SB3Policy(
         model, core, scale, norm, hold, None if pooled else seen, base_gains, gate,
-        seconds["leak_seconds"], seconds["filter_seconds"], pooled,
+        seconds["leak_seconds"], seconds["filter_seconds"], pooled, followers,
     )  # fmt: skip
