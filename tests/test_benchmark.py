@@ -384,7 +384,7 @@ def test_the_cli_lists_the_pairs_it_left_out(
     pytest.importorskip("stable_baselines3")
     from quadformation.cli import main
 
-    argv = ["benchmark", "--policies", "hover,ippo", "--scenarios", "star_10", "--episodes",
+    argv = ["benchmark", "--policies", "hover,ppo", "--scenarios", "star_10", "--episodes",
             "1", "--out", str(tmp_path), "--no-progress"]  # fmt: skip
     assert main(argv) == 2
     assert "--skip-incompatible" in capsys.readouterr().err
@@ -392,7 +392,7 @@ def test_the_cli_lists_the_pairs_it_left_out(
     out = capsys.readouterr().out
     assert "| star_10 | hover |" in out
     assert "left out 1 (policy, scenario) pair that cannot run" in out
-    assert "ippo on star_10" in out
+    assert "ppo on star_10" in out
 
 
 def test_weights_path(monkeypatch: pytest.MonkeyPatch) -> None:

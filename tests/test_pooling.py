@@ -263,7 +263,7 @@ def test_the_normalised_hop_view_weighs_its_inputs_as_the_expert_does() -> None:
 
 def test_the_hop_view_refuses_a_switching_graph() -> None:
     core = qf.make_vec_core("faults_switching", num_envs=1)
-    with pytest.raises(ValueError, match=r"'faults_switching': pooling='hop' needs one .*has 3"):
+    with pytest.raises(ValueError, match=r"'faults_switching': pooling by hops needs one .*has 3"):
         SlotPooling(core.scenario, core.layout, "hop")
     SlotPooling(core.scenario, core.layout, "sum")  # the one sum reads any graph
     with pytest.raises(
@@ -333,28 +333,27 @@ def _acts_along_the_expert(name: str, order: list[int]) -> np.ndarray:
     return np.stack(acts)[:, np.argsort(order)]
 
 
-def test_the_shipped_residual_acts_the_same_on_a_renumbered_team() -> None:
+@pytest.mark.parametrize("name", ["residual-ppo", "ippo"])
+def test_the_shipped_hop_models_act_the_same_on_a_renumbered_team(name: str) -> None:
     """On the same states (the expert flies both numberings to the same bits), the
-    shipped residual's actions are renumbered with the agents and change by no
-    more than float32 rounding. Its hop view is the same bits in both numberings;
-    the network's products move in the last bits with a row's place in the batch.
-    A per-slot model (``ippo``) is the control: its actions change."""
+    shipped residual's and ``ippo``'s actions are renumbered with the agents and
+    change by no more than float32 rounding. Their hop view is the same bits in
+    both numberings; the network's products move in the last bits with a row's
+    place in the batch. A per-slot model (``ppo``) is the control: its actions
+    change."""
     pytest.importorskip("stable_baselines3")
     base, outward = [0, 1, 2, 3, 4], [2, 1, 3, 0, 4]  # outward: from the leader on
-    pooled = (
-        _acts_along_the_expert("residual-ppo", base),
-        _acts_along_the_expert("residual-ppo", outward),
-    )
+    pooled = _acts_along_the_expert(name, base), _acts_along_the_expert(name, outward)
     assert np.abs(pooled[0]).max() > 0.1  # it acts
     np.testing.assert_allclose(pooled[1], pooled[0], rtol=0, atol=1e-6)
-    slots = _acts_along_the_expert("ippo", base), _acts_along_the_expert("ippo", outward)
-    assert np.abs(slots[1] - slots[0]).max() > 1e-2  # 4 orders above; here 9 % of the box
+    slots = _acts_along_the_expert("ppo", base), _acts_along_the_expert("ppo", outward)
+    assert np.abs(slots[1] - slots[0]).max() > 1e-2  # 4 orders above; here 29 % of the box
 
 
 def test_the_pooled_residual_flies_a_renumbered_team_the_same_way() -> None:
     """Flown closed-loop, renumbering the agents renumbers the shipped residual's
     rollout: the positions stay within 1 mm for the 1 s (a hundredth of the 0.1 m
-    by which the per-slot control, ``ippo``, must part). Not to the last bits: the
+    by which the per-slot control, ``ppo``, must part). Not to the last bits: the
     expert's observer (20) steps d̂ by k2·h·sign(x − x̂), so the closed loop is
     discontinuous, and the network's float32 rounding (the test above) can move a
     sign change by one step; the two rollouts then differ by that step (here from
@@ -364,5 +363,5 @@ def test_the_pooled_residual_flies_a_renumbered_team_the_same_way() -> None:
     pooled = _fly("residual-ppo", base), _fly("residual-ppo", outward)
     assert np.abs(pooled[0][-1, :, :3] - pooled[0][0, :, :3]).max() > 0.1  # it moved
     np.testing.assert_allclose(pooled[1][..., :3], pooled[0][..., :3], rtol=0, atol=1e-3)
-    slots = _fly("ippo", base), _fly("ippo", outward)
-    assert np.abs(slots[1] - slots[0])[..., :3].max() > 0.1  # metres apart within 1 s
+    slots = _fly("ppo", base), _fly("ppo", outward)
+    assert np.abs(slots[1] - slots[0])[..., :3].max() > 0.1  # 0.7 m apart within 1 s

@@ -94,7 +94,7 @@ def upstream_slots(scenario: Any) -> np.ndarray:
     switching = None if comms is None else comms.switching
     if switching is not None and len(switching.graphs) > 1:
         raise ValueError(
-            f"scenario {scenario.name!r}: pooling='hop' needs one communication graph; "
+            f"scenario {scenario.name!r}: pooling by hops needs one communication graph; "
             f"its [comms.switching] has {len(switching.graphs)} (use pooling='sum')"
         )
     topo = scenario.topology
