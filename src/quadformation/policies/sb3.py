@@ -17,7 +17,7 @@ import numpy as np
 from ..control.gains import Gains, get_gains
 from ..task.core import FormationCore
 from ..task.memory import WIDTH, Memory, check_seconds
-from ..task.pooling import POOLINGS, SlotPooling, pooled_layout
+from ..task.pooling import SlotPooling, pooled_layout, pooling_of
 from .analytic import ExpertPolicy, check_gate_radius, combine_residual, residual_gate
 
 #: Shipped SB3 models: name -> file name (searched by :func:`weights_path`).
@@ -129,8 +129,8 @@ class SB3Policy:
         self.followers_only = followers_only
         self.model = model
         self.pooled = pooled
-        pooling = "sum" if pooled is True else pooled
-        self._pool = SlotPooling(core.scenario, core.layout, pooling) if pooling else None
+        pooling = pooling_of(pooled, "pooled")
+        self._pool = None if pooling is None else SlotPooling(core.scenario, core.layout, pooling)
         self.gate_radius = check_gate_radius(gate_radius, "gate_radius")
         self._layout = core.layout
         self.seen = seen
@@ -287,10 +287,7 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
             None if spec is None else check_seconds(spec.get(key), f"{where}: {entry}.{key}")
         )
     pooled = meta.get("pooled_slots", False)
-    if not isinstance(pooled, bool) and pooled not in POOLINGS[1:]:
-        raise ValueError(
-            f"{where}: pooled_slots={pooled!r}, expected true, false or one of {POOLINGS[1:]}"
-        )
+    pooling = pooling_of(pooled, where)
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
@@ -298,16 +295,15 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     # A model trained without [comms] reads a comms scenario's observation without
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
-    pooling = "sum" if pooled is True else pooled
-    given = pooled_layout(lay, pooling).size if pooled else lay.size
-    if shape != (given,) and (seen is None or pooled):
+    given = lay.size if pooling is None else pooled_layout(lay, pooling).size
+    if shape != (given,) and (seen is None or pooling is not None):
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {full}"
             + (f" ({shape[0]} + {extra} of memory features)" if extra else "")
             + f"; scenario {core.scenario.name!r} gives ({given},)"
             + (
                 " with its slots pooled (another action mode or absolute part)"
-                if pooled
+                if pooling is not None
                 else " (another max in-degree or action mode; a model trained with "
                 "train_residual.py --pooled reads any in-degree)"
             )
@@ -324,6 +320,6 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     followers = bool(meta.get("followers_only", False)) and meta["kind"] == "residual"
     hold = int(meta.get("hold", 1))
     return SB3Policy(
-        model, core, scale, norm, hold, None if pooled else seen, base_gains, gate,
+        model, core, scale, norm, hold, None if pooling is not None else seen, base_gains, gate,
         seconds["leak_seconds"], seconds["filter_seconds"], pooled, followers,
     )  # fmt: skip

@@ -425,13 +425,16 @@ def incompatible_pairs(
     ``cache``: the models loaded so far, by path (filled in; see :func:`run_pair`).
     """
     cache = {} if cache is None else cache
+    cores: dict[str, FormationCore] = {}  # one per scenario, shared by its models
     bad = []
     for job in jobs:
         spec = job.policy
         if not isinstance(spec, str | Path) or (isinstance(spec, str) and spec in POLICIES):
             continue
+        if job.scenario_label not in cores:
+            cores[job.scenario_label] = make_core(job.scenario, 1)
         try:
-            resolve_policy(spec, make_core(job.scenario, 1), _cache=cache)
+            resolve_policy(spec, cores[job.scenario_label], _cache=cache)
         except ImportError:
             continue
         except ValueError as exc:

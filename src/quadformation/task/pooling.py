@@ -60,6 +60,21 @@ def check_pooling(pooling: Any, where: str) -> str:
     return pooling
 
 
+def pooling_of(pooled_slots: Any, where: str) -> str | None:
+    """The pooling a model's ``pooled_slots`` metadata names: None for false (the
+    model reads the slots), ``"sum"`` for true, or a hop view by its name; any
+    other value is a ValueError naming ``where``."""
+    if pooled_slots is False:
+        return None
+    if pooled_slots is True:
+        return "sum"
+    if isinstance(pooled_slots, str) and pooled_slots in POOLINGS[1:]:
+        return pooled_slots
+    raise ValueError(
+        f"{where}: pooled_slots={pooled_slots!r}, expected true, false or one of {POOLINGS[1:]}"
+    )
+
+
 def pooled_layout(layout: ObsLayout, pooling: str = "sum") -> ObsLayout:
     """The layout of :func:`pool_slots`'s output for observations of ``layout``."""
     slots = 1 if check_pooling(pooling, "pooling") == "sum" else 2
@@ -123,7 +138,8 @@ def pool_slots(
             "(and any memory features after them)"
         )
     head, tail = obs[..., : layout.size], obs[..., layout.size :]
-    heard = layout.split(head)["neighbours"][..., L.SLOT_MASK] > 0  # (..., K)
+    parts = layout.split(head)
+    heard = parts["neighbours"][..., L.SLOT_MASK] > 0  # (..., K)
     if upstream is None:
         groups = [None]
     else:
@@ -132,14 +148,13 @@ def pool_slots(
     kept = [head[..., : layout.neighbours]]
     scale = 1
     if normalise:
-        parts = layout.split(head)
         b = parts["leader_weight"][..., 0]
-        slots = parts["neighbours"]
-        total = b + np.where(heard, slots[..., L.SLOT_WEIGHT], 0).sum(axis=-1)
-        scale = np.where(total > 0, 1 / np.where(total > 0, total, 1), 1).astype(obs.dtype)
+        total = b + np.where(heard, parts["neighbours"][..., L.SLOT_WEIGHT], 0).sum(axis=-1)
+        # An agent that hears no one and no leader has only zeros to scale.
+        scale = (1 / np.where(total > 0, total, 1)).astype(obs.dtype)
+        at = layout.parts()
+        lead = slice(at["leader_error"].start, at["leader_velocity"].stop)
         fixed = kept[0].copy()
-        lead = layout.parts()
-        lead = slice(lead["leader_error"].start, lead["leader_velocity"].stop)
         fixed[..., lead] *= (b * scale)[..., None]
         kept = [fixed]
         scale = scale[..., None]
@@ -190,5 +205,6 @@ __all__ = [
     "hops_to_leader",
     "pool_slots",
     "pooled_layout",
+    "pooling_of",
     "upstream_slots",
 ]
