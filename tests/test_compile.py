@@ -92,7 +92,7 @@ core = qf.make_vec_core("paper", num_envs=1)
 core.reset(seed=0)
 command = core.actions.to_physical(np.zeros((1, 3, 3)))
 args = world.kernel_args(core.state, core.scenario, command, core._gains, core._limits)
-blocks = world.block_kernel(core.mode, core._gains, True)
+blocks = world.block_kernel(core.mode, core._gains)
 options = {k: v for k, v in blocks.targetoptions.items() if k not in ("cache", "nopython")}
 fresh = njit(debug=True, **options)(blocks.py_func)
 fresh(0, 1, *args)

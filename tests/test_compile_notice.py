@@ -32,7 +32,7 @@ def test_hooks_hear_each_compile_and_the_notice_comes_once(monkeypatch, capsys) 
     monkeypatch.setattr(_compile._WATCH, "noticed", False)
     heard: list[bool] = []
     with _compile.while_compiling(heard.append):
-        njit(_project_function("_kernel_acceleration_serial"))(1.0)  # uncached: compiles
+        njit(_project_function("_step_blocks_acceleration"))(1.0)  # uncached: compiles
         njit(_project_function("_kernel_thrust_torque_parallel"))(1.0)
         njit(lambda x: x)(1.0)  # not the package's: no hook, no notice
     njit(_project_function("_kernel_probe_after"))(1.0)  # outside the block: no hook

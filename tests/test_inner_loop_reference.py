@@ -92,7 +92,7 @@ from quadformation.sim import disturbances, dynamics, world
 RTOL = 1e-12
 ATOL = 1e-12
 
-B, N = 3, 4  # envs × agents: 12 rows, a full kernel block of 8 and a padded one
+B, N = 5, 4  # envs × agents: 20 rows, a full kernel block of 16 and a padded one
 SEEDS = (0, 1, 2)
 PERIODS = 2  # the second period starts from the first's inner-loop state (flag 1)
 PSI_D = 0.3  # rad, a non-zero desired yaw so that (26)'s heading matters
@@ -719,8 +719,8 @@ THREADED_CASES = [
 
 @pytest.mark.parametrize("case", THREADED_CASES, ids=lambda c: c.name)
 def test_the_threaded_build_matches_the_reference(case: Case) -> None:
-    """The threaded kernel (blocks of world.THREADED_BLOCK rows: here one, with 4
-    padding rows) on the same small batch."""
+    """The threaded kernel (its runs of blocks in parallel, around the same block
+    code) on the same small batch."""
     run_case(case, 0, threaded=True)
 
 

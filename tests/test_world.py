@@ -251,12 +251,11 @@ def test_each_mode_and_levant_have_their_own_compiled_kernel() -> None:
             g = gains.copy()
             g[6] = code
             kernels[mode, name] = tuple(world.step_kernel(mode, g, th) for th in (False, True))
-            # the mode, Levant or not and the block size are compile-time constants
-            for threaded, size in ((False, world.BLOCK), (True, world.THREADED_BLOCK)):
-                scope = world.block_kernel(mode, g, threaded).py_func.__globals__
-                assert scope["_MODE"] == world.MODES[mode]
-                assert scope["_LEVANT"] is (mode == "acceleration" and code == laws.DERIV_LEVANT)
-                assert scope["BLOCK"] == size
+            # the mode and Levant or not are compile-time constants; both kernels
+            # share one block copy
+            scope = world.block_kernel(mode, g).py_func.__globals__
+            assert scope["_MODE"] == world.MODES[mode]
+            assert scope["_LEVANT"] is (mode == "acceleration" and code == laws.DERIV_LEVANT)
     assert kernels["acceleration", "none"] == kernels["acceleration", "linear"]
     for mode in ("acceleration_ideal", "thrust_torque"):  # no differentiator runs
         assert len({kernels[mode, name] for name in laws.DERIVATIVE_SOURCES}) == 1

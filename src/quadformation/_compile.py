@@ -3,7 +3,7 @@ compiled function with constants of its own, or serial and threaded.
 
 numba freezes a global's value when it compiles, so a copy of a function with
 some module globals replaced has them as compile-time constants (the physics
-kernel's copies per action mode and block size, ``world._BLOCKS``). A loop
+kernel's copies per action mode, ``world._BLOCKS``). A loop
 written with ``prange`` runs threaded in a ``parallel=True`` build and as a plain
 loop in a serial one: :func:`serial_and_threaded` makes both from one function,
 for work that is worth threads only on large batches. :func:`prefer_wide_vectors`
@@ -317,13 +317,14 @@ _NOTICE = (
 def _describe(name: str) -> str:
     """A kernel's name for the notice: ``_kernel_acceleration_levant_parallel`` is the
     threaded step kernel of acceleration mode with Levant's differentiator."""
-    # The threaded kernel is _kernel_<variant>_parallel; the serial one runs the block
-    # code _step_blocks_<variant>_serial itself (world._SerialKernel).
+    # The threaded kernel is _kernel_<variant>_parallel, around the block code
+    # _step_blocks_<variant>, which the serial kernel runs itself (world._SerialKernel):
+    # compiled on its own, it is the serial kernel's first use.
     if name.startswith(("_kernel_", "_step_blocks_")):
-        variant, threads = (
-            name.removeprefix("_kernel_").removeprefix("_step_blocks_").rsplit("_", 1)
-        )
-        size = "threaded, for 64 envs or more" if threads == "parallel" else "one env"
+        threaded = name.startswith("_kernel_")
+        variant = name.removeprefix("_kernel_").removeprefix("_step_blocks_")
+        variant = variant.removesuffix("_parallel")
+        size = "threaded, for 64 envs or more" if threaded else "one env"
         variant, other_beta = variant.removesuffix("_any_beta1"), variant.endswith("_any_beta1")
         beta = ", a β1 other than 3/4" if other_beta else ""
         return f"the physics step kernel ({variant.replace('_', ' ')} mode{beta}, {size})"

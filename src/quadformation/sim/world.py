@@ -250,14 +250,16 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # uncached build's ``_step_blocks.inspect_llvm(...)`` holds packed
 # ``<8 x double>`` FMAs, sqrt and floor, and no library call: sin/cos and the
 # attitude law's powers come from ``_vmath`` (``benchmarks/inspect_kernel.py``
-# prints the counts). With 8 rows a single n = 3 env costs one vector iteration.
-# The threaded build (large batches) uses blocks of THREADED_BLOCK rows: the
-# per-block work (packing, the disturbance series, loop set-up) spreads over
-# more rows, and a B = 4096 x 3 step ran about 10 % faster (docs/performance.md),
-# while a single env would pay for 13 padding rows. The block functions take the
-# size as their first argument (a compile-time constant of each _step_blocks copy).
-BLOCK = 8
-THREADED_BLOCK = 16
+# prints the counts). Both kernels use blocks of 16 rows. Blocks of 8 (the serial
+# kernel's size until 2026-12-18) cost a single n = 3 env 5 padding rows instead
+# of 13, but LLVM then unrolled the loops of 3·BLOCK = 24 powers and of the
+# unpacking whole instead of vectorising them, and the per-block work (packing,
+# the disturbance series, loop set-up) spread over half the rows: the serial
+# kernel ran about 1.5 to 2 times slower per row from 8 envs of 3 up, on both
+# targets (docs/performance.md). Blocks of 32 were a few per cent slower than 16.
+# The block functions take the size as their first argument (a compile-time
+# constant of each _step_blocks copy).
+BLOCK = 16
 N_CHANNELS = 6  # δ (3, m/s²) then d (3, rad/s²)
 # Fields of a block's work array, each BLOCK values long.
 _X = 0  # plant state, 12 fields
@@ -689,7 +691,8 @@ def _step_blocks(
     a run of blocks, not one, so that its work arrays are allocated and its
     (long) argument list is passed once per run. Compiled in one copy per action
     mode (in acceleration mode, one for Levant's differentiator and one for the
-    other sources) and block size, serial or threaded kernel (``_BLOCKS``).
+    other sources, and one for a β1 other than 3/4), which the serial and the
+    threaded kernel share (``_BLOCKS``).
     """
     prefer_wide_vectors()  # the row loop in 8 lanes where the CPU has AVX-512
     mode = _MODE
@@ -779,13 +782,13 @@ def _kernel(
 # exception branches so it can vectorise.
 # One copy of the block code per variant (per action mode, and in acceleration
 # mode with and without Levant's differentiator, the only mode that runs one, and
-# for β1 = 3/4 or another) and
-# block size (BLOCK for the serial kernel, THREADED_BLOCK for the threaded one);
-# one kernel per variant and threading (the serial one is _SerialKernel, the
-# threaded one a compiled _kernel). numba compiles each on its first call,
-# about 10 s for a block copy, so a process compiles the row loops it uses: with
-# the defaults (acceleration, derivative source "none"), one for batches below
-# PARALLEL_BATCH envs and one for larger batches.
+# for β1 = 3/4 or another), shared by the serial and the threaded kernel (both
+# use blocks of BLOCK rows); one kernel per variant and threading (the serial one
+# is _SerialKernel, the threaded one a compiled _kernel). numba compiles each on
+# its first call, about 10 s for a block copy, so a process compiles the row
+# loops it uses: with the defaults (acceleration, derivative source "none"), the
+# block copy for batches below PARALLEL_BATCH envs, and the threaded kernel
+# around it for larger batches.
 # In acceleration mode, with and without Levant, one copy more for a β1 other than
 # 3/4 (the presets'), whose power of (32) is _vmath's and not square roots: each
 # copy compiles only its own loop, so the default env's first step compiles one.
@@ -798,19 +801,17 @@ _VARIANTS = {
     "thrust_torque": (MODE_THRUST_TORQUE, False, True),
 }
 _BLOCKS = {
-    (variant, threaded): njit(cache=True, error_model="numpy", fastmath={"contract"})(
+    variant: njit(cache=True, error_model="numpy", fastmath={"contract"})(
         specialised(
             _step_blocks,
-            f"_step_blocks_{variant}_{'parallel' if threaded else 'serial'}",
+            f"_step_blocks_{variant}",
             _MODE=mode,
             _LEVANT=levant,
             _BETA1_THREE_QUARTERS=three_quarters,
             _DIFFERENTIATE=laws.differentiate if levant else laws.differentiate_without_levant,
-            BLOCK=size,
         )
     )
     for variant, (mode, levant, three_quarters) in _VARIANTS.items()
-    for threaded, size in ((False, BLOCK), (True, THREADED_BLOCK))
 }
 
 
@@ -842,13 +843,12 @@ _KERNELS: dict[tuple[str, bool], Any] = {
         specialised(
             _kernel,
             f"_kernel_{variant}_parallel",
-            _step_blocks=_BLOCKS[variant, True],
-            BLOCK=THREADED_BLOCK,
+            _step_blocks=_BLOCKS[variant],
         )
     )
     for variant in _VARIANTS
 }
-_KERNELS.update({(variant, False): _SerialKernel(_BLOCKS[variant, False]) for variant in _VARIANTS})
+_KERNELS.update({(variant, False): _SerialKernel(_BLOCKS[variant]) for variant in _VARIANTS})
 
 
 def _variant(mode: str, gains: FloatArray) -> str:
@@ -873,11 +873,11 @@ def step_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
     return _KERNELS[_variant(mode, gains), threaded]
 
 
-def block_kernel(mode: str, gains: FloatArray, threaded: bool) -> Any:
-    """The compiled block code ``_step_blocks`` that :func:`step_kernel` calls (its
-    block size is its global ``BLOCK``); it takes a run's first and last block, then
+def block_kernel(mode: str, gains: FloatArray) -> Any:
+    """The compiled block code ``_step_blocks`` that both kernels of :func:`step_kernel`
+    call (blocks of ``BLOCK`` rows); it takes a run's first and last block, then
     :func:`kernel_args`."""
-    return _BLOCKS[_variant(mode, gains), threaded]
+    return _BLOCKS[_variant(mode, gains)]
 
 
 def kernel_args(
