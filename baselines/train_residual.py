@@ -165,6 +165,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "(quadformation.task.pooling): the model then runs on any graph and numbering",
     )
     p.add_argument(
+        "--edge",
+        action="store_true",
+        help="the residual's actor is the edge actor: one MLP on each neighbour slot's\n"
+        "errors, summed (quadformation.policies.learn.EdgeMlpExtractor): its residuals\n"
+        "sum to zero over a team on an undirected graph, and it runs on any graph",
+    )
+    p.add_argument(
         "--threads",
         type=int,
         default=2,
@@ -265,6 +272,9 @@ def _train(args: argparse.Namespace) -> int:
             raise SystemExit(f"{flag}={value}: must be finite and >= 0 (s)")
         if value and not args.scratch:
             raise SystemExit(f"{flag} applies with --scratch only (the expert reads raw obs)")
+    if args.edge and (args.scratch or args.pooled or args.policy != "error"):
+        raise SystemExit("--edge is an actor of the residual: not with --scratch, --pooled "
+                         "or --policy mlp")  # fmt: skip
     if args.followers_only and args.scratch:
         raise SystemExit("--followers-only applies to the residual only (not with --scratch)")
     leak, tau_d = args.error_integral or None, args.disturbance_estimate or None
@@ -301,7 +311,9 @@ def _train(args: argparse.Namespace) -> int:
     else:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
         layout = pooled_layout(venv.core.layout, args.pooled) if args.pooled else venv.core.layout
-        policy_kwargs = policy_kwargs_for(layout, feedforward=args.scratch, memory=width)
+        policy_kwargs = policy_kwargs_for(
+            layout, feedforward=args.scratch, memory=width, edge=args.edge
+        )
         policy = ErrorResidualPolicy
     model = PPO(
         policy,
@@ -359,6 +371,7 @@ def _train(args: argparse.Namespace) -> int:
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
         "pooled_slots": {None: None, "sum": True}.get(args.pooled, args.pooled),
         "followers_only": args.followers_only or None,
+        "actor": "edge" if args.edge else None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
@@ -373,7 +386,9 @@ def _train(args: argparse.Namespace) -> int:
         del meta["scale"]
         del meta["gate_radius"]
         del meta["hyperparameters"]["penalty"]
-    for entry in ("error_integral", "disturbance_estimate", "pooled_slots", "followers_only"):
+    for entry in (
+        "error_integral", "disturbance_estimate", "pooled_slots", "followers_only", "actor",
+    ):  # fmt: skip
         if meta[entry] is None:
             del meta[entry]
     out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")

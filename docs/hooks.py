@@ -788,6 +788,9 @@ _LIVE = {
     "<!-- live:residual-followers-validation -->": lambda: benchmark_results_table(
         "residual_followers_validation"
     ),
+    "<!-- live:residual-edge-validation -->": lambda: benchmark_results_table(
+        "residual_edge_validation"
+    ),
     "<!-- live:ippo-hop-validation -->": lambda: benchmark_results_table("ippo_hop_validation"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),

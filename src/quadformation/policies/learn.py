@@ -12,6 +12,14 @@ while there is an error to remove. (An unconstrained MLP learns near-constant
 per-agent offsets that leave a steady error; docs/benchmark.md.) The critic
 sees the whole observation through ``symlog`` and an ordinary MLP.
 
+With ``edge=True`` the actor is one bias-free MLP applied to each neighbour
+slot's weighted errors on its own and summed over the slots (then the bias-free
+head), and it reads no leader error: on an undirected graph (a_ij = a_ji, and
+the relative errors of an edge opposite at its two ends) its mean residuals sum
+to zero over the team, so it reshapes the formation without pushing the
+centroid (before the gate, the clip and the attitude loop), and it runs on any
+in-degree (:func:`edge_mean`).
+
 Needs the ``rl`` extra (torch, stable-baselines3); ``PPO.load`` imports this
 module to rebuild a saved model.
 """
@@ -21,6 +29,7 @@ from __future__ import annotations
 from itertools import pairwise
 from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
@@ -91,12 +100,58 @@ class ErrorMlpExtractor(nn.Module):
         return self.value_net(symlog(features))
 
 
+class EdgeMlpExtractor(ErrorMlpExtractor):
+    """SB3 ``mlp_extractor`` of the edge actor: one bias-free MLP on each slot's
+    weighted errors (``symlog``), summed over the slots; the same critic."""
+
+    def __init__(self, feature_dim: int, indices: dict[str, list[int]], hidden: list[int]) -> None:
+        super().__init__(feature_dim, {**indices, "leader": []}, hidden)
+        self.policy_net = _mlp([SLOT_ERRORS, *hidden], bias=False)
+
+    def actor_input(self, obs: th.Tensor) -> th.Tensor:
+        """(rows, K, 6): each slot's mask·a_ij times its position and velocity errors."""
+        gate = obs[:, self.mask_idx] * obs[:, self.weight_idx]
+        return (gate * obs[:, self.errors]).reshape(obs.shape[0], -1, SLOT_ERRORS)
+
+    def forward_actor(self, features: th.Tensor) -> th.Tensor:
+        return self.slot_sum(self.actor_input(features))
+
+    def slot_sum(self, slots: th.Tensor) -> th.Tensor:
+        """The actor's latent from (rows, K, 6) weighted slot errors, for any K."""
+        return self.policy_net(symlog(slots)).sum(dim=1)
+
+
+#: Errors per neighbour slot the edge actor reads: relative position and velocity.
+SLOT_ERRORS = 6
+
+
+def edge_slot_errors(obs: np.ndarray, layout: ObsLayout) -> np.ndarray:
+    """(rows, K, 6) float32: each neighbour slot's ``mask·a_ij`` times its relative
+    position and velocity errors, from observations of ``layout`` (any in-degree K)."""
+    _, errors, weights = error_indices(layout)
+    w = np.asarray(weights).reshape(-1, 2)
+    gate = obs[:, w[:, 0]] * obs[:, w[:, 1]]
+    return (gate * obs[:, errors]).reshape(obs.shape[0], -1, SLOT_ERRORS).astype(np.float32)
+
+
+def edge_mean(policy: ActorCriticPolicy, slots: np.ndarray) -> np.ndarray:
+    """The edge actor's mean action for (rows, K, 6) weighted slot errors
+    (:func:`edge_slot_errors`), for any K: ``head(Σ_k MLP(symlog(slot_k)))``."""
+    extractor = policy.mlp_extractor
+    if not isinstance(extractor, EdgeMlpExtractor):
+        raise TypeError(f"the policy's actor is {type(extractor).__name__}, not an edge actor")
+    with th.no_grad():
+        latent = extractor.slot_sum(th.as_tensor(slots, dtype=th.float32))
+        return policy.action_net(latent).numpy()
+
+
 class ErrorResidualPolicy(ActorCriticPolicy):
     """Actor-critic whose mean action is an odd function of the errors, 0 at 0.
 
     ``policy_kwargs``: ``indices`` (from :func:`error_indices`, as a dict with
-    keys ``leader``, ``errors``, ``weights``) and ``hidden`` (layer widths,
-    default [64, 64]). The output layer starts at zero (the residual starts as
+    keys ``leader``, ``errors``, ``weights``), ``hidden`` (layer widths,
+    default [64, 64]) and ``edge`` (the edge actor, :class:`EdgeMlpExtractor`;
+    it ignores ``leader``). The output layer starts at zero (the residual starts as
     the expert) and has no bias. Works with the flatten features extractor
     (the observation as is).
     """
@@ -106,16 +161,19 @@ class ErrorResidualPolicy(ActorCriticPolicy):
         *args: Any,
         indices: dict[str, list[int]],
         hidden: list[int] | None = None,
+        edge: bool = False,
         **kwargs: Any,
     ) -> None:
         self._indices = {k: [int(i) for i in v] for k, v in indices.items()}
         self._hidden = [int(h) for h in (hidden or [64, 64])]
+        self._edge = bool(edge)
         if kwargs.get("use_sde"):
             raise ValueError("ErrorResidualPolicy supports Gaussian exploration only (no gSDE)")
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = ErrorMlpExtractor(self.features_dim, self._indices, self._hidden)
+        kind = EdgeMlpExtractor if self._edge else ErrorMlpExtractor
+        self.mlp_extractor = kind(self.features_dim, self._indices, self._hidden)
 
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)
@@ -132,6 +190,7 @@ def policy_kwargs_for(
     hidden: list[int] | None = None,
     feedforward: bool = False,
     memory: int = 0,
+    edge: bool = False,
 ) -> dict[str, Any]:
     """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``.
 
@@ -144,7 +203,12 @@ def policy_kwargs_for(
     (:mod:`~quadformation.task.memory`: 3 per feature), which the actor reads too
     (odd inputs like the errors, so the mean action stays 0 where they and the
     features are 0).
+
+    ``edge``: the edge actor (:class:`EdgeMlpExtractor`), which reads the
+    neighbour slots only (no ``feedforward`` or ``memory``).
     """
+    if edge and (feedforward or memory):
+        raise ValueError("the edge actor reads the neighbour slots only: no feedforward or memory")
     leader, errors, weights = error_indices(layout)
     if feedforward:
         ref = layout.parts()["reference_accel"]
@@ -153,7 +217,16 @@ def policy_kwargs_for(
     return {
         "indices": {"leader": leader, "errors": errors, "weights": weights},
         "hidden": list(hidden or [64, 64]),
+        **({"edge": True} if edge else {}),
     }
 
 
-__all__ = ["ErrorResidualPolicy", "error_indices", "policy_kwargs_for", "symlog"]
+__all__ = [
+    "EdgeMlpExtractor",
+    "ErrorResidualPolicy",
+    "edge_mean",
+    "edge_slot_errors",
+    "error_indices",
+    "policy_kwargs_for",
+    "symlog",
+]

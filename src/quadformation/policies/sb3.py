@@ -41,6 +41,8 @@ SEED_GROUPS = {
 }
 TRAINING_COMMAND = "python baselines/train_residual.py"
 MODEL_KINDS = ("residual", "policy")
+#: A model's ``actor`` (its JSON): the error actor, or the edge actor (any in-degree).
+ACTORS = ("errors", "edge")
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,9 @@ class SB3Policy:
     (True or ``"sum"``), or into two split by hops to the leader (``"hop"``,
     ``"hop_normalised"``; :mod:`~quadformation.task.pooling`), so it runs on any graph (``seen`` is
     then unused: the pooled view has no data ages).
+    ``edge``: the model's actor is the edge actor
+    (:class:`~quadformation.policies.learn.EdgeMlpExtractor`), evaluated on every
+    neighbour slot of the observation whatever the graph's in-degree.
     """
 
     def __init__(
@@ -125,7 +130,14 @@ class SB3Policy:
         filter_seconds: float | None = None,
         pooled: bool | str = False,
         followers_only: bool = False,
+        edge: bool = False,
     ) -> None:
+        if edge and (pooled or normalizer is not None or seen is not None):
+            raise ValueError("the edge actor reads the raw neighbour slots: no pooling, "
+                             "normalisation or truncated view")  # fmt: skip
+        if edge and (leak_seconds is not None or filter_seconds is not None):
+            raise ValueError("the edge actor reads no memory features")
+        self.edge = edge
         self.followers_only = followers_only
         self.model = model
         self.pooled = pooled
@@ -162,6 +174,11 @@ class SB3Policy:
             self.memory.reset(rows)
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        if self.edge:  # SB3's predict clips its mean to the action box: so does this
+            from .learn import edge_mean, edge_slot_errors
+
+            mean = edge_mean(self.model.policy, edge_slot_errors(obs, self._layout))
+            return np.clip(mean, -1.0, 1.0).astype(np.float32)
         if self._pool is not None:
             obs = self._pool(obs, rows)
         elif self.seen is not None:
@@ -288,6 +305,12 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
         )
     pooled = meta.get("pooled_slots", False)
     pooling = pooling_of(pooled, where)
+    actor = meta.get("actor", "errors")
+    if actor not in ACTORS:
+        raise ValueError(f"{where}: actor={actor!r}, expected one of {ACTORS}")
+    edge = actor == "edge"
+    if edge and (pooling is not None or any(v is not None for v in seconds.values())):
+        raise ValueError(f"{where}: the edge actor takes no pooled_slots or memory features")
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
@@ -296,6 +319,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
     given = lay.size if pooling is None else pooled_layout(lay, pooling).size
+    if edge:  # any in-degree: it reads the fixed parts' size and each slot
+        seen, given = None, shape[0]
     if shape != (given,) and (seen is None or pooling is not None):
         raise ValueError(
             f"model {str(path)!r} expects observations of shape {full}"
@@ -312,6 +337,8 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     norm = meta.get("observation_normalization")
     if norm is not None:
         norm = ObservationNormalizer.from_metadata(norm, full[0], where)
+        if edge:
+            raise ValueError(f"{where}: the edge actor takes no observation_normalization")
     base = meta.get("base_gains")  # weights trained before 0.2 name fast_attitude here
     base_gains = (
         None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
@@ -321,5 +348,5 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     hold = int(meta.get("hold", 1))
     return SB3Policy(
         model, core, scale, norm, hold, None if pooling is not None else seen, base_gains, gate,
-        seconds["leak_seconds"], seconds["filter_seconds"], pooled, followers,
+        seconds["leak_seconds"], seconds["filter_seconds"], pooled, followers, edge,
     )  # fmt: skip
