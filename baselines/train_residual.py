@@ -172,6 +172,12 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         "sum to zero over a team on an undirected graph, and it runs on any graph",
     )
     p.add_argument(
+        "--edge-leader",
+        action="store_true",
+        help="with --edge: the actor also reads the agent's leader error and leader\n"
+        "velocity error, through a second MLP added to the slots' sum",
+    )
+    p.add_argument(
         "--threads",
         type=int,
         default=2,
@@ -275,6 +281,8 @@ def _train(args: argparse.Namespace) -> int:
     if args.edge and (args.scratch or args.pooled or args.policy != "error"):
         raise SystemExit("--edge is an actor of the residual: not with --scratch, --pooled "
                          "or --policy mlp")  # fmt: skip
+    if args.edge_leader and not args.edge:
+        raise SystemExit("--edge-leader is a term of the edge actor: pass --edge too")
     if args.followers_only and args.scratch:
         raise SystemExit("--followers-only applies to the residual only (not with --scratch)")
     leak, tau_d = args.error_integral or None, args.disturbance_estimate or None
@@ -312,8 +320,9 @@ def _train(args: argparse.Namespace) -> int:
         # Flying alone (--scratch), the actor also reads the reference's acceleration.
         layout = pooled_layout(venv.core.layout, args.pooled) if args.pooled else venv.core.layout
         policy_kwargs = policy_kwargs_for(
-            layout, feedforward=args.scratch, memory=width, edge=args.edge
-        )
+            layout, feedforward=args.scratch, memory=width, edge=args.edge,
+            edge_leader=args.edge_leader,
+        )  # fmt: skip
         policy = ErrorResidualPolicy
     model = PPO(
         policy,
@@ -371,7 +380,7 @@ def _train(args: argparse.Namespace) -> int:
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
         "pooled_slots": {None: None, "sum": True}.get(args.pooled, args.pooled),
         "followers_only": args.followers_only or None,
-        "actor": "edge" if args.edge else None,
+        "actor": ("edge_leader" if args.edge_leader else "edge") if args.edge else None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip

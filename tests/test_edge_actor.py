@@ -27,13 +27,15 @@ from quadformation.policies.sb3 import load_sb3
 from test_baselines import _training_script
 
 
-def _model(edge: bool, seed: int = 0) -> PPO:
+def _model(edge: bool, seed: int = 0, edge_leader: bool = False) -> PPO:
     """An error-actor PPO on ``paper`` (in-degree 2) with random, non-zero weights."""
     venv = qf.make_sb3_vec_env("paper", num_envs=2)
-    kwargs = policy_kwargs_for(venv.core.layout, edge=edge)
+    kwargs = policy_kwargs_for(venv.core.layout, edge=edge, edge_leader=edge_leader)
     model = PPO(ErrorResidualPolicy, venv, policy_kwargs=kwargs, n_steps=8, batch_size=8)
     th.manual_seed(seed)  # every weight of the actor random (SB3 starts biases at 0)
     actor = [model.policy.mlp_extractor.policy_net, model.policy.action_net]
+    if edge_leader:
+        actor.append(model.policy.mlp_extractor.leader_net)
     for p in (p for net in actor for p in net.parameters()):
         th.nn.init.normal_(p, std=1.0)
     return model
@@ -130,3 +132,39 @@ def test_the_training_script_ships_an_edge_model(tmp_path: Path) -> None:
     assert policy.edge and policy.act(obs).shape == (core.n_agents, 3)
     with pytest.raises(SystemExit, match="--edge is an actor of the residual"):
         train.main([*argv, "--pooled", "hop"])
+
+
+def test_the_leader_term_acts_on_the_leader_linked_agents_only(tmp_path: Path) -> None:
+    from quadformation.policies.learn import error_indices
+
+    model = _model(edge=True, edge_leader=True)
+    core, obs = _disturbed("heldout_star5_gusts", num_envs=2)
+    slots = edge_slot_errors(obs, core.layout)
+    leader = obs[:, error_indices(core.layout)[0]]
+    with_term = edge_mean(model.policy, slots, leader)
+    without = edge_mean(model.policy, slots, np.zeros_like(leader))
+    linked = core.scenario.topology.leader[np.arange(obs.shape[0]) % core.n_agents] > 0
+    assert linked.any() and not linked.all()
+    np.testing.assert_array_equal(with_term[~linked], without[~linked])  # b_i = 0: none
+    assert np.abs(with_term[linked] - without[linked]).min() > 1e-3
+    with pytest.raises(ValueError, match="has a leader term"):
+        edge_mean(model.policy, slots)
+    # The training forward (on the training graph's layout) is the same sum.
+    paper, rows = _disturbed("paper", num_envs=2)
+    trained = model.policy.get_distribution(th.as_tensor(rows)).distribution.mean
+    lead = rows[:, error_indices(paper.layout)[0]]
+    np.testing.assert_allclose(
+        edge_mean(model.policy, edge_slot_errors(rows, paper.layout), lead),
+        trained.detach().numpy(),
+        rtol=1e-6,
+        atol=1e-6,
+    )
+    # The loader reads the term from the JSON, and refuses a JSON that misnames it.
+    model.save(tmp_path / "m.zip")
+    spec = {"kind": "residual", "scale": 0.75, "gate_radius": 0.5, "actor": "edge_leader"}
+    (tmp_path / "m.json").write_text(json.dumps(spec))
+    policy = load_sb3(tmp_path / "m.zip", core, None)
+    np.testing.assert_array_equal(policy._policy(obs), np.clip(with_term, -1, 1))
+    (tmp_path / "m.json").write_text(json.dumps({**spec, "actor": "edge"}))
+    with pytest.raises(ValueError, match="actor='edge', but the model's actor is an edge actor wi"):
+        load_sb3(tmp_path / "m.zip", core, None)

@@ -102,11 +102,16 @@ class ErrorMlpExtractor(nn.Module):
 
 class EdgeMlpExtractor(ErrorMlpExtractor):
     """SB3 ``mlp_extractor`` of the edge actor: one bias-free MLP on each slot's
-    weighted errors (``symlog``), summed over the slots; the same critic."""
+    weighted errors (``symlog``), summed over the slots; the same critic. With
+    ``indices["leader"]`` not empty (``edge_leader``), a second bias-free MLP on
+    those entries (the leader error and leader velocity error, 0 for an agent
+    without a leader link) is added to the sum."""
 
     def __init__(self, feature_dim: int, indices: dict[str, list[int]], hidden: list[int]) -> None:
-        super().__init__(feature_dim, {**indices, "leader": []}, hidden)
+        super().__init__(feature_dim, indices, hidden)
         self.policy_net = _mlp([SLOT_ERRORS, *hidden], bias=False)
+        n_leader = len(indices["leader"])
+        self.leader_net = _mlp([n_leader, *hidden], bias=False) if n_leader else None
 
     def actor_input(self, obs: th.Tensor) -> th.Tensor:
         """(rows, K, 6): each slot's mask·a_ij times its position and velocity errors."""
@@ -114,11 +119,18 @@ class EdgeMlpExtractor(ErrorMlpExtractor):
         return (gate * obs[:, self.errors]).reshape(obs.shape[0], -1, SLOT_ERRORS)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
-        return self.slot_sum(self.actor_input(features))
+        leader = features[:, self.leader] if self.leader_net is not None else None
+        return self.slot_sum(self.actor_input(features), leader)
 
-    def slot_sum(self, slots: th.Tensor) -> th.Tensor:
-        """The actor's latent from (rows, K, 6) weighted slot errors, for any K."""
-        return self.policy_net(symlog(slots)).sum(dim=1)
+    def slot_sum(self, slots: th.Tensor, leader: th.Tensor | None = None) -> th.Tensor:
+        """The actor's latent from (rows, K, 6) weighted slot errors, for any K, and
+        (with a leader term) the rows' leader entries."""
+        latent = self.policy_net(symlog(slots)).sum(dim=1)
+        if self.leader_net is not None:
+            if leader is None:
+                raise ValueError("this edge actor has a leader term: pass the leader entries")
+            latent = latent + self.leader_net(symlog(leader))
+        return latent
 
 
 #: Errors per neighbour slot the edge actor reads: relative position and velocity.
@@ -134,15 +146,24 @@ def edge_slot_errors(obs: np.ndarray, layout: ObsLayout) -> np.ndarray:
     return (gate * obs[:, errors]).reshape(obs.shape[0], -1, SLOT_ERRORS).astype(np.float32)
 
 
-def edge_mean(policy: ActorCriticPolicy, slots: np.ndarray) -> np.ndarray:
+def edge_mean(
+    policy: ActorCriticPolicy, slots: np.ndarray, leader: np.ndarray | None = None
+) -> np.ndarray:
     """The edge actor's mean action for (rows, K, 6) weighted slot errors
-    (:func:`edge_slot_errors`), for any K: ``head(Σ_k MLP(symlog(slot_k)))``."""
+    (:func:`edge_slot_errors`), for any K: ``head(Σ_k MLP(symlog(slot_k)))``, plus
+    the leader term's MLP of ``leader`` (rows, 6) where the actor has one."""
     extractor = policy.mlp_extractor
     if not isinstance(extractor, EdgeMlpExtractor):
         raise TypeError(f"the policy's actor is {type(extractor).__name__}, not an edge actor")
     with th.no_grad():
-        latent = extractor.slot_sum(th.as_tensor(slots, dtype=th.float32))
+        lead = None if leader is None else th.as_tensor(leader, dtype=th.float32)
+        latent = extractor.slot_sum(th.as_tensor(slots, dtype=th.float32), lead)
         return policy.action_net(latent).numpy()
+
+
+def edge_has_leader_term(policy: ActorCriticPolicy) -> bool:
+    """Whether an edge actor also reads the leader error (``edge_leader``)."""
+    return getattr(policy.mlp_extractor, "leader_net", None) is not None
 
 
 class ErrorResidualPolicy(ActorCriticPolicy):
@@ -191,6 +212,7 @@ def policy_kwargs_for(
     feedforward: bool = False,
     memory: int = 0,
     edge: bool = False,
+    edge_leader: bool = False,
 ) -> dict[str, Any]:
     """``policy_kwargs`` of :class:`ErrorResidualPolicy` for observations of ``layout``.
 
@@ -205,11 +227,16 @@ def policy_kwargs_for(
     features are 0).
 
     ``edge``: the edge actor (:class:`EdgeMlpExtractor`), which reads the
-    neighbour slots only (no ``feedforward`` or ``memory``).
+    neighbour slots only (no ``feedforward`` or ``memory``); ``edge_leader``: and
+    a term of its own on the leader error and leader velocity error.
     """
     if edge and (feedforward or memory):
         raise ValueError("the edge actor reads the neighbour slots only: no feedforward or memory")
+    if edge_leader and not edge:
+        raise ValueError("edge_leader is a term of the edge actor: pass edge=True too")
     leader, errors, weights = error_indices(layout)
+    if edge and not edge_leader:
+        leader = []
     if feedforward:
         ref = layout.parts()["reference_accel"]
         leader = [*range(ref.start, ref.stop), *leader]
@@ -224,6 +251,7 @@ def policy_kwargs_for(
 __all__ = [
     "EdgeMlpExtractor",
     "ErrorResidualPolicy",
+    "edge_has_leader_term",
     "edge_mean",
     "edge_slot_errors",
     "error_indices",

@@ -42,7 +42,7 @@ SEED_GROUPS = {
 TRAINING_COMMAND = "python baselines/train_residual.py"
 MODEL_KINDS = ("residual", "policy")
 #: A model's ``actor`` (its JSON): the error actor, or the edge actor (any in-degree).
-ACTORS = ("errors", "edge")
+ACTORS = ("errors", "edge", "edge_leader")
 
 
 @dataclass(frozen=True)
@@ -175,9 +175,12 @@ class SB3Policy:
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         if self.edge:  # SB3's predict clips its mean to the action box: so does this
-            from .learn import edge_mean, edge_slot_errors
+            from .learn import edge_has_leader_term, edge_mean, edge_slot_errors, error_indices
 
-            mean = edge_mean(self.model.policy, edge_slot_errors(obs, self._layout))
+            leader = None
+            if edge_has_leader_term(self.model.policy):
+                leader = obs[:, error_indices(self._layout)[0]]
+            mean = edge_mean(self.model.policy, edge_slot_errors(obs, self._layout), leader)
             return np.clip(mean, -1.0, 1.0).astype(np.float32)
         if self._pool is not None:
             obs = self._pool(obs, rows)
@@ -308,9 +311,17 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     actor = meta.get("actor", "errors")
     if actor not in ACTORS:
         raise ValueError(f"{where}: actor={actor!r}, expected one of {ACTORS}")
-    edge = actor == "edge"
+    edge = actor != "errors"
     if edge and (pooling is not None or any(v is not None for v in seconds.values())):
         raise ValueError(f"{where}: the edge actor takes no pooled_slots or memory features")
+    if edge:
+        from .learn import EdgeMlpExtractor, edge_has_leader_term
+
+        extractor = getattr(model.policy, "mlp_extractor", None)
+        has = isinstance(extractor, EdgeMlpExtractor) and edge_has_leader_term(model.policy)
+        if not isinstance(extractor, EdgeMlpExtractor) or has != (actor == "edge_leader"):
+            what = "an edge actor with a leader term" if has else type(extractor).__name__
+            raise ValueError(f"{where}: actor={actor!r}, but the model's actor is {what}")
     full = tuple(model.observation_space.shape)
     extra = WIDTH * sum(v is not None for v in seconds.values())  # π reads them after the obs
     shape = (full[0] - extra,) if len(full) == 1 else full
