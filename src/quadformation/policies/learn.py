@@ -103,15 +103,21 @@ class ErrorMlpExtractor(nn.Module):
 class EdgeMlpExtractor(ErrorMlpExtractor):
     """SB3 ``mlp_extractor`` of the edge actor: one bias-free MLP on each slot's
     weighted errors (``symlog``), summed over the slots; the same critic. With
-    ``indices["leader"]`` not empty (``edge_leader``), a second bias-free MLP on
-    those entries (the leader error and leader velocity error, 0 for an agent
-    without a leader link) is added to the sum."""
+    ``leader_term``, a second bias-free MLP on the ``indices["leader"]`` entries
+    (the leader error and leader velocity error, 0 for an agent without a leader
+    link) is added to the sum; without it they are not read."""
 
-    def __init__(self, feature_dim: int, indices: dict[str, list[int]], hidden: list[int]) -> None:
-        super().__init__(feature_dim, indices, hidden)
+    def __init__(
+        self,
+        feature_dim: int,
+        indices: dict[str, list[int]],
+        hidden: list[int],
+        leader_term: bool = False,
+    ) -> None:
+        leader = indices["leader"] if leader_term else []
+        super().__init__(feature_dim, {**indices, "leader": leader}, hidden)
         self.policy_net = _mlp([SLOT_ERRORS, *hidden], bias=False)
-        n_leader = len(indices["leader"])
-        self.leader_net = _mlp([n_leader, *hidden], bias=False) if n_leader else None
+        self.leader_net = _mlp([len(leader), *hidden], bias=False) if leader_term else None
 
     def actor_input(self, obs: th.Tensor) -> th.Tensor:
         """(rows, K, 6): each slot's mask·a_ij times its position and velocity errors."""
@@ -171,10 +177,11 @@ class ErrorResidualPolicy(ActorCriticPolicy):
 
     ``policy_kwargs``: ``indices`` (from :func:`error_indices`, as a dict with
     keys ``leader``, ``errors``, ``weights``), ``hidden`` (layer widths,
-    default [64, 64]) and ``edge`` (the edge actor, :class:`EdgeMlpExtractor`;
-    it ignores ``leader``). The output layer starts at zero (the residual starts as
-    the expert) and has no bias. Works with the flatten features extractor
-    (the observation as is).
+    default [64, 64]), ``edge`` (the edge actor, :class:`EdgeMlpExtractor`; it
+    ignores ``leader``) and ``edge_leader`` (the edge actor's term on
+    ``leader``). The output layer starts at zero (the residual starts as the
+    expert) and has no bias. Works with the flatten features extractor (the
+    observation as is).
     """
 
     def __init__(
@@ -183,18 +190,26 @@ class ErrorResidualPolicy(ActorCriticPolicy):
         indices: dict[str, list[int]],
         hidden: list[int] | None = None,
         edge: bool = False,
+        edge_leader: bool = False,
         **kwargs: Any,
     ) -> None:
         self._indices = {k: [int(i) for i in v] for k, v in indices.items()}
         self._hidden = [int(h) for h in (hidden or [64, 64])]
         self._edge = bool(edge)
+        self._edge_leader = bool(edge_leader)
+        if self._edge_leader and not self._edge:
+            raise ValueError("edge_leader is a term of the edge actor: pass edge=True too")
         if kwargs.get("use_sde"):
             raise ValueError("ErrorResidualPolicy supports Gaussian exploration only (no gSDE)")
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
-        kind = EdgeMlpExtractor if self._edge else ErrorMlpExtractor
-        self.mlp_extractor = kind(self.features_dim, self._indices, self._hidden)
+        if self._edge:
+            self.mlp_extractor = EdgeMlpExtractor(
+                self.features_dim, self._indices, self._hidden, self._edge_leader
+            )
+        else:
+            self.mlp_extractor = ErrorMlpExtractor(self.features_dim, self._indices, self._hidden)
 
     def _build(self, lr_schedule: Any) -> None:
         super()._build(lr_schedule)
@@ -235,8 +250,6 @@ def policy_kwargs_for(
     if edge_leader and not edge:
         raise ValueError("edge_leader is a term of the edge actor: pass edge=True too")
     leader, errors, weights = error_indices(layout)
-    if edge and not edge_leader:
-        leader = []
     if feedforward:
         ref = layout.parts()["reference_accel"]
         leader = [*range(ref.start, ref.stop), *leader]
@@ -245,6 +258,7 @@ def policy_kwargs_for(
         "indices": {"leader": leader, "errors": errors, "weights": weights},
         "hidden": list(hidden or [64, 64]),
         **({"edge": True} if edge else {}),
+        **({"edge_leader": True} if edge_leader else {}),
     }
 
 
