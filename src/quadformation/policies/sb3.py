@@ -330,7 +330,7 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     # the data ages at its end (the entries before them have the same layout).
     seen = lay.comms_start if lay.comms and shape == (lay.comms_start,) else None
     given = lay.size if pooling is None else pooled_layout(lay, pooling).size
-    if edge:  # any in-degree: it reads the fixed parts' size and each slot
+    if edge:  # any in-degree: it reads each neighbour slot through the scenario's layout
         seen, given = None, shape[0]
     if shape != (given,) and (seen is None or pooling is not None):
         raise ValueError(
