@@ -794,6 +794,9 @@ _LIVE = {
     "<!-- live:residual-edge-leader-validation -->": lambda: benchmark_results_table(
         "residual_edge_leader_validation"
     ),
+    "<!-- live:residual-edge-leader-cw2-validation -->": lambda: benchmark_results_table(
+        "residual_edge_leader_cw2_validation"
+    ),
     "<!-- live:ippo-hop-validation -->": lambda: benchmark_results_table("ippo_hop_validation"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
