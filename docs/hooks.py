@@ -797,6 +797,9 @@ _LIVE = {
     "<!-- live:residual-edge-leader-cw2-validation -->": lambda: benchmark_results_table(
         "residual_edge_leader_cw2_validation"
     ),
+    "<!-- live:residual-hop-cw4-validation -->": lambda: benchmark_results_table(
+        "residual_hop_cw4_validation"
+    ),
     "<!-- live:ippo-hop-validation -->": lambda: benchmark_results_table("ippo_hop_validation"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
