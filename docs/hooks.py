@@ -800,6 +800,9 @@ _LIVE = {
     "<!-- live:residual-hop-cw4-validation -->": lambda: benchmark_results_table(
         "residual_hop_cw4_validation"
     ),
+    "<!-- live:residual-hop-logstd2-validation -->": lambda: benchmark_results_table(
+        "residual_hop_logstd2_validation"
+    ),
     "<!-- live:ippo-hop-validation -->": lambda: benchmark_results_table("ippo_hop_validation"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
     "<!-- live:ippo-hold-validation -->": lambda: benchmark_results_table("ippo_hold5_validation"),
