@@ -18,7 +18,8 @@ head), and it reads no leader error: on an undirected graph (a_ij = a_ji, and
 the relative errors of an edge opposite at its two ends) its mean residuals sum
 to zero over the team, so it reshapes the formation without pushing the
 centroid (before the gate, the clip and the attitude loop), and it runs on any
-in-degree (:func:`edge_mean`).
+in-degree (:func:`edge_mean`). ``edge_leader=True`` adds a term on the leader
+error, which acts on the leader-linked agents only.
 
 Needs the ``rl`` extra (torch, stable-baselines3); ``PPO.load`` imports this
 module to rebuild a saved model.

@@ -255,7 +255,7 @@ def limits_array(scenario: Scenario) -> FloatArray:
 # of 13, but LLVM then unrolled the loops of 3·BLOCK = 24 powers and of the
 # unpacking whole instead of vectorising them, and the per-block work (packing,
 # the disturbance series, loop set-up) spread over half the rows: the serial
-# kernel ran about 1.5 to 2 times slower per row from 8 envs of 3 up, on both
+# kernel ran 1.4 to 2.2 times slower per row from 8 envs of 3 up, on both
 # targets (docs/performance.md). Blocks of 32 were a few per cent slower than 16.
 # The block functions take the size as their first argument (a compile-time
 # constant of each _step_blocks copy).
