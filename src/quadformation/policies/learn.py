@@ -87,9 +87,12 @@ class ErrorMlpExtractor(nn.Module):
         self.latent_dim_pi = hidden[-1]
         self.latent_dim_vf = hidden[-1]
 
+    def weighted_errors(self, obs: th.Tensor) -> th.Tensor:
+        """(rows, 6·K): each slot's mask·a_ij times its position and velocity errors."""
+        return obs[:, self.mask_idx] * obs[:, self.weight_idx] * obs[:, self.errors]
+
     def actor_input(self, obs: th.Tensor) -> th.Tensor:
-        gate = obs[:, self.mask_idx] * obs[:, self.weight_idx]
-        return symlog(th.cat([obs[:, self.leader], gate * obs[:, self.errors]], dim=1))
+        return symlog(th.cat([obs[:, self.leader], self.weighted_errors(obs)], dim=1))
 
     def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         return self.forward_actor(features), self.forward_critic(features)
@@ -121,9 +124,8 @@ class EdgeMlpExtractor(ErrorMlpExtractor):
         self.leader_net = _mlp([len(leader), *hidden], bias=False) if leader_term else None
 
     def actor_input(self, obs: th.Tensor) -> th.Tensor:
-        """(rows, K, 6): each slot's mask·a_ij times its position and velocity errors."""
-        gate = obs[:, self.mask_idx] * obs[:, self.weight_idx]
-        return (gate * obs[:, self.errors]).reshape(obs.shape[0], -1, SLOT_ERRORS)
+        """(rows, K, 6): :meth:`weighted_errors` per slot."""
+        return self.weighted_errors(obs).reshape(obs.shape[0], -1, SLOT_ERRORS)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
         leader = features[:, self.leader] if self.leader_net is not None else None
@@ -146,11 +148,9 @@ SLOT_ERRORS = 6
 
 def edge_slot_errors(obs: np.ndarray, layout: ObsLayout) -> np.ndarray:
     """(rows, K, 6) float32: each neighbour slot's ``mask·a_ij`` times its relative
-    position and velocity errors, from observations of ``layout`` (any in-degree K)."""
-    _, errors, weights = error_indices(layout)
-    w = np.asarray(weights).reshape(-1, 2)
-    gate = obs[:, w[:, 0]] * obs[:, w[:, 1]]
-    return (gate * obs[:, errors]).reshape(obs.shape[0], -1, SLOT_ERRORS).astype(np.float32)
+    position and velocity errors (``ObsLayout.weighted_slot_errors``), from
+    observations of ``layout`` (any in-degree K)."""
+    return layout.weighted_slot_errors(np.asarray(obs, dtype=np.float32))
 
 
 def edge_mean(

@@ -103,16 +103,20 @@ class ObsLayout:
         out["neighbours"] = out["neighbours"].reshape(*obs.shape[:-1], self.max_in_degree, SLOT)
         return out
 
-    def consensus_errors(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
-        """Σ_k mask_k·a_ik·(position_error_k, velocity_error_k) of observations
-        (..., size), in their dtype: (..., 6), the neighbour part of the agent's
-        consensus errors (m, then m/s). ``slots``: (..., K) bool, sum only those
-        (None: all)."""
+    def weighted_slot_errors(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
+        """mask_k·a_ik·(position_error_k, velocity_error_k) of each neighbour slot k of
+        observations (..., size), in their dtype: (..., K, 6) (m, then m/s).
+        ``slots``: (..., K) bool, the others set to 0 (None: all)."""
         view = self.split(obs)["neighbours"]  # (..., K, SLOT)
         gain = view[..., L.SLOT_MASK] * view[..., L.SLOT_WEIGHT]
         if slots is not None:
             gain = np.where(slots, gain, 0)
-        return (gain[..., None] * view[..., L.SLOT_POSITION : L.SLOT]).sum(axis=-2)
+        return gain[..., None] * view[..., L.SLOT_POSITION : L.SLOT]
+
+    def consensus_errors(self, obs: np.ndarray, slots: np.ndarray | None = None) -> np.ndarray:
+        """Σ_k of :meth:`weighted_slot_errors`: (..., 6), the neighbour part of the
+        agent's consensus errors (m, then m/s). ``slots``: sum only those (None: all)."""
+        return self.weighted_slot_errors(obs, slots).sum(axis=-2)
 
     def noise_std(self, noise: object) -> FloatArray:
         """Per-entry noise standard deviation (size,) for a ``SensorNoise``."""
