@@ -138,6 +138,12 @@ class SB3Policy:
         if edge and (leak_seconds is not None or filter_seconds is not None):
             raise ValueError("the edge actor reads no memory features")
         self.edge = edge
+        self._edge_leader: list[int] | None = None  # the leader entries an edge actor reads
+        if edge:
+            from .learn import edge_has_leader_term, error_indices
+
+            if edge_has_leader_term(model.policy):
+                self._edge_leader = error_indices(core.layout)[0]
         self.followers_only = followers_only
         self.model = model
         self.pooled = pooled
@@ -175,11 +181,9 @@ class SB3Policy:
 
     def _policy(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         if self.edge:  # SB3's predict clips its mean to the action box: so does this
-            from .learn import edge_has_leader_term, edge_mean, edge_slot_errors, error_indices
+            from .learn import edge_mean, edge_slot_errors
 
-            leader = None
-            if edge_has_leader_term(self.model.policy):
-                leader = obs[:, error_indices(self._layout)[0]]
+            leader = None if self._edge_leader is None else obs[:, self._edge_leader]
             mean = edge_mean(self.model.policy, edge_slot_errors(obs, self._layout), leader)
             return np.clip(mean, -1.0, 1.0).astype(np.float32)
         if self._pool is not None:
