@@ -40,7 +40,9 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -183,6 +185,13 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         default=2,
         help="torch's and numba's threads (default 2; 1 to run seeds side by side)",
     )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        help="also save the model every N learner steps × rows, as <out>_step<N>.zip with "
+        "its .json (0, the default: only at the end); for choosing a checkpoint on validation",
+    )
     p.add_argument("--out", default=str(HERE / "weights" / "residual_ppo.zip"))
     p.add_argument("--tensorboard", action="store_true")
     return p.parse_args(argv)
@@ -222,6 +231,23 @@ class EpisodeErrors(BaseCallback):
         self._count = 0
 
 
+class Checkpoints(BaseCallback):
+    """Calls ``save(timesteps)`` each time the learner passes another ``every``
+    steps × rows, before ``total`` (the final model is saved after training)."""
+
+    def __init__(self, every: int, total: int, save: Callable[[int], None]) -> None:
+        super().__init__()
+        self._every, self._total, self._save = every, total, save
+        self._next = every
+
+    def _on_step(self) -> bool:
+        if self._next < self._total and self.num_timesteps >= self._next:
+            self._save(self.num_timesteps)
+            while self._next <= self.num_timesteps:
+                self._next += self._every
+        return True
+
+
 def _preset_of(gains: qf.Gains) -> str:
     """The name of the preset ``gains`` is (the training scenario's expert)."""
     from quadformation.control.gains import PRESETS
@@ -240,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
         args.policy = "mlp" if args.scratch else "error"
     if args.threads < 1:
         raise SystemExit(f"--threads={args.threads}: must be >= 1")
+    if args.checkpoint_every < 0:
+        raise SystemExit(f"--checkpoint-every={args.checkpoint_every}: must be >= 0 (0: none)")
     torch.set_num_threads(args.threads)
     # The env's threaded kernels size the OpenMP pool torch shares to numba's
     # thread count at every step; numba's pool cannot grow past its start size.
@@ -350,10 +378,43 @@ def _train(args: argparse.Namespace) -> int:
     formats = ["csv", "stdout"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(log_dir), formats))
     t0 = time.time()
-    model.learn(total_timesteps=args.timesteps, callback=EpisodeErrors(), progress_bar=False)
-    wall = time.time() - t0
+
+    def save(path: Path, timesteps: int) -> None:
+        """The model at ``path`` and its metadata beside it (.json)."""
+        model.save(path)
+        meta = _metadata(args, timesteps, time.time() - t0, leak, tau_d)
+        if normalize:
+            meta["observation_normalization"] = {
+                "mean": env.obs_rms.mean.tolist(),
+                "var": env.obs_rms.var.tolist(),
+                "epsilon": float(env.epsilon),
+                "clip": float(env.clip_obs),
+            }
+        if path != out:
+            meta["checkpoint_of"] = out.name
+        path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+
+    callbacks: list[BaseCallback] = [EpisodeErrors()]
+    if args.checkpoint_every:
+        callbacks.append(
+            Checkpoints(
+                args.checkpoint_every,
+                args.timesteps,
+                lambda n: save(out.with_name(f"{out.stem}_step{n}{out.suffix}"), n),
+            )
+        )
+    model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=False)
     model.logger.close()  # flush and close progress.csv
-    model.save(out)
+    save(out, args.timesteps)
+    print(f"saved {out} after {time.time() - t0:.0f} s")
+    return 0
+
+
+def _metadata(
+    args: argparse.Namespace, timesteps: int, wall: float, leak: float | None, tau_d: float | None
+) -> dict[str, Any]:
+    """What ``quadformation benchmark`` needs to rebuild the model's setting, and how it
+    was trained (the observation statistics are the caller's)."""
     meta = {
         "kind": "policy" if args.scratch else "residual",
         "scale": None if args.scratch else args.scale,
@@ -363,7 +424,7 @@ def _train(args: argparse.Namespace) -> int:
         "base_gains": None if args.scratch else _preset_of(qf.load_scenario(args.scenario).gains),
         "scenario": args.scenario,
         "episode_seconds": args.episode_seconds,
-        "timesteps": args.timesteps,
+        "timesteps": timesteps,
         "seed": args.seed,
         "wall_seconds": round(wall, 1),
         "hyperparameters": {
@@ -384,13 +445,6 @@ def _train(args: argparse.Namespace) -> int:
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
     }  # fmt: skip
-    if normalize:
-        meta["observation_normalization"] = {
-            "mean": env.obs_rms.mean.tolist(),
-            "var": env.obs_rms.var.tolist(),
-            "epsilon": float(env.epsilon),
-            "clip": float(env.clip_obs),
-        }
     if args.scratch:  # residual-only settings do not apply
         del meta["scale"]
         del meta["gate_radius"]
@@ -400,9 +454,7 @@ def _train(args: argparse.Namespace) -> int:
     ):  # fmt: skip
         if meta[entry] is None:
             del meta[entry]
-    out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    print(f"saved {out} after {wall:.0f} s")
-    return 0
+    return meta
 
 
 if __name__ == "__main__":

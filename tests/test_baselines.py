@@ -466,3 +466,39 @@ def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
     assert policy.model.observation_space.shape == (width,)
     rows = star.reset(seed=0).reshape(star.n_agents, -1)
     assert policy.act(rows).shape == (star.n_agents, 3)
+
+
+def test_the_training_script_saves_checkpoints_the_benchmark_loads(tmp_path: Path) -> None:
+    """``--checkpoint-every N``: the model as it stood each time the learner passed
+    another N steps × rows (here 6 rows a step, 2 envs of 3 agents, and an update
+    every 96), each with its JSON, loadable as the final model is; the final one is
+    saved once, as before."""
+    import torch
+
+    from quadformation.policies.sb3 import load_sb3
+
+    train = _training_script()
+    out = tmp_path / "toy.zip"
+    argv = [
+        "--scenario", "paper", "--num-envs", "2", "--episode-seconds", "0.3",
+        "--timesteps", "256", "--n-steps", "16", "--batch-size", "48", "--epochs", "1",
+        "--threads", "1", "--checkpoint-every", "64", "--out", str(out),
+    ]  # fmt: skip
+    assert train.main(argv) == 0
+    saved = sorted(p.name for p in tmp_path.glob("toy*.zip"))
+    assert saved == ["toy.zip", "toy_step132.zip", "toy_step192.zip", "toy_step66.zip"]
+    core = qf.make_vec_core("paper", num_envs=1)
+    actors = {}
+    for name in ("toy_step66", "toy_step132", "toy_step192", "toy"):
+        meta = json.loads((tmp_path / f"{name}.json").read_text(encoding="utf-8"))
+        assert meta["timesteps"] == (256 if name == "toy" else int(name.split("step")[1]))
+        assert meta.get("checkpoint_of") == (None if name == "toy" else "toy.zip")
+        policy = load_sb3(tmp_path / f"{name}.zip", core, None)
+        actors[name] = torch.nn.utils.parameters_to_vector(policy.model.policy.parameters())
+    # Each is the model of its time: 66 before the first update, 132 and 192 after
+    # it (192 ends the second rollout, before its update), the final after three.
+    assert not torch.equal(actors["toy_step66"], actors["toy_step132"])
+    assert torch.equal(actors["toy_step132"], actors["toy_step192"])
+    assert not torch.equal(actors["toy_step192"], actors["toy"])
+    with pytest.raises(SystemExit, match=r"--checkpoint-every=-1: must be >= 0"):
+        train.main(["--checkpoint-every", "-1", "--out", str(tmp_path / "r.zip")])
