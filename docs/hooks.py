@@ -702,7 +702,8 @@ def bench_targets_table(paths: list[Path] | None = None) -> str:
 
     def col(r: dict[str, Any]) -> str:
         t = r["machine"]["target"]
-        return f"{t['name']}: numba {t['numba_cpu']}, {t['vector_bits']}-bit"
+        cpu = str(r["machine"]["cpu"]).replace("(R)", "").replace(" Processor", "")
+        return f"{cpu}, {t['name']}: numba {t['numba_cpu']}, {t['vector_bits']}-bit"
 
     def ratio(r: dict[str, Any], key: str) -> str:
         value = r["batched"].get(f"ratio_{key}")
@@ -738,7 +739,10 @@ def bench_targets_table(paths: list[Path] | None = None) -> str:
             for r, b in zip(runs, physics, strict=True)
         ],
         "7 cold start: first ParallelEnv step, empty cache, s (goal ≤ 15)": [
-            "n/a" if r["cold_start"] is None else f"{r['cold_start']['first_step_s']:.1f}"
+            "n/a"
+            if r["cold_start"] is None
+            else f"{r['cold_start']['first_step_s']:.1f}"
+            + ("" if r["cold_start"]["first_step_s"] <= 15 else " (**> 15 s**)")
             for r in runs
         ],
         "load average, 1 min, at start / end": [load(r) for r in runs],

@@ -157,3 +157,5 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
     }
     assert f"took {cold['bench_avx512']:.1f} s on two cores (AVX-512)" in readme
     assert f"and {cold['bench_avx2']:.1f} s\ncompiled for AVX2" in readme
+    assert f"and {cold['bench_epyc_host']:.1f} s (its own target)" in readme
+    assert f"and {cold['bench_epyc_avx2']:.1f} s\n(compiled for Haswell) on an AMD EPYC" in readme
