@@ -30,7 +30,10 @@ envs or more run on numba's threads, which share torch's OpenMP pool). With
 speed of one alone.
 
 Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark``)
-and a training log (progress.csv; TensorBoard with --tensorboard). Uses only the
+and a training log (progress.csv; TensorBoard with --tensorboard); with
+``--checkpoint-every N``, also the model as it stood every N learner steps × rows
+(``<out>_step<N>.zip`` and .json), which ``baselines/choose_checkpoint.py`` chooses
+between on a validation run. Uses only the
 public API. Needs the ``rl`` extra.
 """
 
