@@ -831,7 +831,7 @@ def main(argv: list[str] | None = None) -> int:
         "--plot",
         type=Path,
         default=None,
-        help="scaling plot (default docs/figures/perf_scaling.png; quick: none)",
+        help="scaling plot (default: beside --out, with .png for .json; quick: none)",
     )
     ap.add_argument(
         "--peers",
@@ -884,7 +884,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1, default=float))
-    plot_path = args.plot or (None if args.quick else ROOT / "docs/figures/perf_scaling.png")
+    # Beside the run's JSON by default: a run never overwrites a committed figure
+    # unless asked to (docs/performance.md's is the 0.1.0 run's).
+    plot_path = args.plot or (None if args.quick else args.out.with_suffix(".png"))
     if plot_path is not None:
         plot(res, plot_path)
     return 0

@@ -688,6 +688,46 @@ def benchmark_results_table(name: str, seeds: bool = False) -> str:
     return seed_table(rows, SEED_GROUPS) if seeds else markdown_table(rows)
 
 
+def checkpoint_table(name: str) -> str:
+    """A committed validation run of training checkpoints (``docs/results/<name>.json``)
+    under the rule of ``baselines/choose_checkpoint.py``, one row per checkpoint: its
+    ratios to the expert on each scenario, its score, whether it is eligible, and
+    each run's choice."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "baselines" / "choose_checkpoint.py"
+    spec = importlib.util.spec_from_file_location("choose_checkpoint", script)
+    assert spec is not None and spec.loader is not None
+    rule = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rule)
+    rows = json.loads((BENCH_RESULTS / f"{name}.json").read_text(encoding="utf-8"))
+    result = rule.assess(rows)
+    head = ["run", "learner steps"]
+    for s in result["scenarios"]:
+        head += [f"{s}: E_f", "E_c", "final"]
+    lines = ["| " + " | ".join([*head, "score", "eligible"]) + " |"]
+    lines.append("|---" * (len(head) + 2) + "|")
+    for run, r in result["runs"].items():
+        for c in r["checkpoints"]:
+            cells = [run, "final" if c["step"] is None else f"{c['step']:,}"]
+            for sc in c["scenarios"]:
+                fails = "" if sc["flies"] else " (crash/diverged)"
+                cells += [f"{sc['e_f']:.3f}", f"{sc['e_c']:.3f}", f"{sc['final']:.2f}{fails}"]
+            chosen = " (**chosen**)" if c["policy"] == r["choice"] else ""
+            cells += [f"{c['score']:.3f}", ("yes" if c["eligible"] else "no") + chosen]
+            lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(
+        "Ratios to the expert on the same scenario (E_f, E_c: RMS errors; final: the"
+        " final-10 s formation error). "
+        + ("Every run has a choice." if result["every_run_has_a_choice"] else
+           "Not every run has a choice: "
+           + ", ".join(k for k, r in result["runs"].items() if not r["choice"])
+           + " has none.")
+    )  # fmt: skip
+    return "\n".join(lines)
+
+
 # The committed speed runs, one per compile target (benchmarks/run.py --out ...).
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -806,6 +846,9 @@ _LIVE = {
     ),
     "<!-- live:residual-hop-logstd2-validation -->": lambda: benchmark_results_table(
         "residual_hop_logstd2_validation"
+    ),
+    "<!-- live:residual-checkpoints-validation -->": lambda: checkpoint_table(
+        "residual_checkpoints_validation"
     ),
     "<!-- live:ippo-hop-validation -->": lambda: benchmark_results_table("ippo_hop_validation"),
     "<!-- live:ippo-selection -->": lambda: benchmark_results_table("ippo_selection"),
