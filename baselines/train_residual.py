@@ -33,8 +33,7 @@ Writes the model (.zip), its metadata (.json, read by ``quadformation benchmark`
 and a training log (progress.csv; TensorBoard with --tensorboard); with
 ``--checkpoint-every N``, also the model as it stood every N learner steps × rows
 (``<out>_step<N>.zip`` and .json), which ``baselines/choose_checkpoint.py`` chooses
-between on a validation run. Uses only the
-public API. Needs the ``rl`` extra.
+between on a validation run. Uses only the public API. Needs the ``rl`` extra.
 """
 
 from __future__ import annotations
