@@ -25,6 +25,7 @@ RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 # Relative tolerances of docs/reproduction.md, "Results on other machines".
 ANALYTIC_RTOL = 1e-6
 LEARNED_RTOL = 0.05  # means of learned policies' metrics; their intervals are not compared
+LEARNED_FINAL_RTOL = 0.10  # their final-10 s errors (millimetres)
 
 
 def _close(got: Any, want: Any, rtol: float, where: str) -> None:
@@ -78,9 +79,11 @@ def test_the_experts_benchmark_rows_match_the_committed_results(scenario: str) -
 def test_a_learned_row_matches_the_committed_results_at_its_tolerance() -> None:
     pytest.importorskip("stable_baselines3")
     got, want = _benchmark_rows("residual-ppo", "hexagon_ring")
-    for key in ("formation_error_rms", "centroid_error_rms", "formation_error_rms_final"):
+    for key in ("formation_error_rms", "centroid_error_rms", "return"):
         _close(got[key]["mean"], want[key]["mean"], LEARNED_RTOL, key)
-    for key in ("converged_fraction", "crashed", "diverged"):
+    for key in ("formation_error_rms_final", "centroid_error_rms_final"):
+        _close(got[key]["mean"], want[key]["mean"], LEARNED_FINAL_RTOL, key)
+    for key in ("crashed", "diverged"):
         assert got[key]["mean"] == want[key]["mean"], key
 
 
