@@ -8,9 +8,10 @@ x86-64 machine or compile target.
         docs/results/policy_benchmark.json
 
 * A table of ``quadformation reproduce`` (its ``metrics.json`` or another of its
-  JSON tables), row by row in order: every value within a relative 1e-6
-  (absolute 1e-12 near zero); strings, flags and missing values equal.
-* A benchmark's ``results.json`` (``quadformation benchmark``): the analytic
+  JSON tables) or of ``quadformation family``, row by row in order: every value
+  within a relative 1e-6 (absolute 1e-12 near zero); strings, flags and
+  missing values equal.
+* Rows of ``quadformation benchmark`` (its ``results.json``) or ``faults``: the analytic
   policies' means within a relative 1e-6 and their converged fractions equal.
   The learned policies' (the names of ``policies.sb3.LEARNED_POLICIES`` and model
   files) means within 5 %, but the final-10 s errors (millimetres, noisier) within
@@ -63,7 +64,7 @@ def _within(got: float, want: float, rtol: float) -> bool:
 
 def _values(kind: str, row: dict[str, Any]) -> dict[str, tuple[Any, str]]:
     """``{name: (value, class)}`` of a row: class "analytic", "learned" or "exact"."""
-    if kind == "reproduction":
+    if kind == "table":
         return {k: (v, "analytic") for k, v in row.items()}
     learned = _learned(row["policy"])
     out: dict[str, tuple[Any, str]] = {}
@@ -84,18 +85,24 @@ def _values(kind: str, row: dict[str, Any]) -> dict[str, tuple[Any, str]]:
 
 def compare(got: Any, want: Any) -> dict[str, Any]:
     """Rows of ``want`` (the committed file) against the same rows of ``got``."""
-    if isinstance(want, dict) and "rows" in want:
-        # A table of `quadformation reproduce`: the same command writes its rows in
-        # the same order, and a row's labels (strings, flags) are compared as values.
-        kind = "reproduction"
-        got_rows = {(i,): r for i, r in enumerate(got["rows"])}
-        want_rows = {(i,): r for i, r in enumerate(want["rows"])}
+    if isinstance(want, dict) and ("rows" in want or "members" in want):
+        # A table of `quadformation reproduce` or `family`: the same command writes
+        # its rows in the same order, and a row's labels (strings, flags) are
+        # compared as values; so are the file's own scalars (a family's solved share).
+        kind = "table"
+        field = "rows" if "rows" in want else "members"
+
+        def table(d: dict[str, Any]) -> dict[tuple[Any, ...], dict[str, Any]]:
+            top = {k: v for k, v in d.items() if not isinstance(v, dict | list)}
+            return {("file",): top, **{(i,): r for i, r in enumerate(d.get(field, []))}}
+
+        got_rows, want_rows = table(got), table(want)
     elif isinstance(want, list):
         kind = "benchmark"
         got_rows = {(r["policy"], r["scenario"]): r for r in got}
         want_rows = {(r["policy"], r["scenario"]): r for r in want}
     else:
-        raise ValueError("neither a table of quadformation reproduce nor a benchmark's results")
+        raise ValueError("not a table of quadformation reproduce or family, nor benchmark rows")
     tolerance = {
         "analytic": ANALYTIC_RTOL, "learned": LEARNED_RTOL, "exact": 0.0,
         "learned, final-10 s": LEARNED_FINAL_RTOL, "learned, threshold (reported only)": math.inf,
@@ -109,6 +116,8 @@ def compare(got: Any, want: Any) -> dict[str, Any]:
             continue
         got_values = _values(kind, g)
         label = "/".join(map(str, key)) if kind == "benchmark" else f"row {key[0]}"
+        if key == ("file",):
+            label = "file"
         for name, (value, cls) in _values(kind, w).items():
             other = got_values.get(name, (None, cls))[0]
             compared += 1
@@ -123,7 +132,8 @@ def compare(got: Any, want: Any) -> dict[str, Any]:
             if not ok:
                 outside.append(f"{where}: {other!r} against {value!r} ({cls})")
     return {
-        "kind": kind, "rows": len(want_rows) - len(missing), "values": compared,
+        "kind": kind, "rows": len(set(want_rows) - {("file",)}) - len(missing),
+        "values": compared,
         "largest": largest, "outside": outside, "missing": missing,
     }  # fmt: skip
 

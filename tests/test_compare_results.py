@@ -45,6 +45,12 @@ def test_a_file_matches_itself_and_small_differences_within_tolerance() -> None:
     out = mod.compare(got, BENCH)
     assert out["outside"] == [] and out["missing"] == [] and out["rows"] == 2
     assert mod.compare(copy.deepcopy(REPRO), REPRO)["outside"] == []
+    family = {"draws": 2, "solved_fraction": 0.5, "members": [{"seed": 0, "solved": True}]}
+    changed = {**family, "solved_fraction": 1.0}
+    assert mod.compare(family, family)["outside"] == []
+    assert mod.compare(changed, family)["outside"] == [
+        "file: solved_fraction: 1.0 against 0.5 (analytic)"
+    ]
 
 
 def test_values_outside_their_tolerance_are_named() -> None:
