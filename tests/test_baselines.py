@@ -13,6 +13,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
 import quadformation as qf
+from _scripts import ROOT, load_script
 from quadformation.envs.residual import ResidualVecEnv
 from quadformation.studies.benchmark import run_benchmark, weights_path
 
@@ -353,16 +354,7 @@ def test_shipped_weights_run_through_the_harness(tmp_path: Path) -> None:
 
 def _training_script() -> Any:
     """``baselines/train_residual.py``, imported as a module."""
-    import importlib.util
-    import sys
-
-    script = Path(__file__).resolve().parents[1] / "baselines" / "train_residual.py"
-    spec = importlib.util.spec_from_file_location("train_residual", script)
-    assert spec is not None and spec.loader is not None
-    train = importlib.util.module_from_spec(spec)
-    sys.modules["train_residual"] = train
-    spec.loader.exec_module(train)
-    return train
+    return load_script(ROOT / "baselines" / "train_residual.py", "train_residual")
 
 
 def test_the_training_script_writes_a_learned_only_model_the_benchmark_loads(

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from _scripts import ROOT, load_script
+
 SCRIPT = ROOT / "benchmarks" / "run.py"
 KEYS = {
     "machine",
@@ -100,11 +101,7 @@ def test_quick_run_without_peers_notes_them(tmp_path: Path) -> None:
 
 def _load_script():
     """benchmarks/run.py as a module, without running it."""
-    spec = importlib.util.spec_from_file_location("bench_run", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT, "bench_run")
 
 
 def test_peers_option() -> None:

@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from _scripts import load_script
+
 SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "choose_checkpoint.py"
 
 
 def _script() -> Any:
-    spec = importlib.util.spec_from_file_location("choose_checkpoint", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["choose_checkpoint"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT, "choose_checkpoint")
 
 
 def _row(policy: str, scenario: str, ef: float, ec: float, final: float, crashed: float = 0.0):

@@ -4,22 +4,17 @@ the tolerances of docs/reproduction.md, on hand-made files."""
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
+
+from _scripts import load_script
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_results.py"
 
 
 def _script() -> Any:
-    spec = importlib.util.spec_from_file_location("compare_results", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["compare_results"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(SCRIPT, "compare_results")
 
 
 def _stat(v: float) -> dict[str, Any]:

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import re
 from pathlib import Path
 
 import pytest
 
 import quadformation as qf
+from _scripts import load_script
 from quadformation import scenario as scn
 from quadformation.control.gains import PRESETS
 from quadformation.scenario import formations, references
@@ -21,11 +21,7 @@ PAGE = ROOT / "docs" / "scenarios.md"
 
 def _hooks():
     pytest.importorskip("mkdocs")
-    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "docs" / "hooks.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script(ROOT / "docs" / "hooks.py", "docs_hooks")
 
 
 def _toml_blocks() -> list[str]:
