@@ -286,7 +286,8 @@ _WU = _MASS + 2  # this substep's commanded angular accelerations l/J·τ, 3
 _FAR = _WU + 3  # 1.0 where the row's RK4 stages turn by more than _vmath.SMALL_TURN
 _SIG = _FAR + 1  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
 _CAP = _SIG + 6  # a failed motor's thrust cap (N; inf when none)
-N_FIELDS = _CAP + 1  # then the two channels' series states (disturbances.series_start)
+_XFAR = _CAP + 1  # the plant state after a substep by sincos (rows flagged in _FAR), 12
+N_FIELDS = _XFAR + STATE_DIM  # then the two channels' series states (disturbances.series_start)
 
 
 @inlined
@@ -396,7 +397,7 @@ def _disturb(BLOCK, w, ix, s, t, h, att_torque, ps, pt, as_, at):
                     w[d + r] /= w[(_J + k) * BLOCK + r]
 
 
-@njit(cache=True, inline="always")
+@inlined
 def _axis_torque(
     mode, acc_d, sig_ang, sig_rate, rate, what, dhat, cmd_tau, jl_nom, lj_nom, h, a_p, a_d,
     rho1, rho2, use_obs, enforce, lim,
@@ -478,60 +479,31 @@ def _torques(
     constant trip count, so LLVM can vectorise the loop over the rows (see
     ``BLOCK``).
     """
+    for k in range(3):  # each axis's torque, limit and observer: a loop over the rows each
+        for r in range(BLOCK):
+            what, dhat = (_C + P.IL_RATE_HAT + k) * BLOCK + r, (_C + P.IL_DHAT + k) * BLOCK + r
+            # The rate only feeds the observer, which ideal mode (rates at rest) skips.
+            tau, clipped, w_hat, d_hat = _axis_torque(
+                mode,
+                w[(_C + P.IL_DIFF + 3 * k + 2) * BLOCK + r],  # z2: Φ̈_d
+                w[(_SIG + k) * BLOCK + r],
+                w[(_SIG + 3 + k) * BLOCK + r],
+                w[(_X + 9 + k) * BLOCK + r],
+                w[what],
+                w[dhat],
+                w[(_CMD_TAU + k) * BLOCK + r],
+                w[(_JL_NOM + k) * BLOCK + r],
+                w[(_LJ_NOM + k) * BLOCK + r],
+                h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[k],
+            )  # fmt: skip
+            w[what], w[dhat], w[(_TAU + k) * BLOCK + r] = w_hat, d_hat, tau
+            if clipped:
+                w[_SAT * BLOCK + r] = 1.0
     far = 0  # rows whose RK4 stages turn by more than _vmath.SMALL_TURN (an integer sum:
     # a float one would have to keep its order, and keep the loop scalar)
-    for r in range(BLOCK):  # the torques, limits and observers
+    for r in range(BLOCK):  # the peak torque and each row's RK4 turn bound
         y = _row_state(BLOCK, w, r, mode)
-        tau0, clip0, what0, dhat0 = _axis_torque(
-            mode,
-            w[(_C + P.IL_DIFF + 2) * BLOCK + r],  # z2: Φ̈_d
-            w[(_SIG + 0) * BLOCK + r],
-            w[(_SIG + 3) * BLOCK + r],
-            y[9],
-            w[(_C + P.IL_RATE_HAT + 0) * BLOCK + r],
-            w[(_C + P.IL_DHAT + 0) * BLOCK + r],
-            w[(_CMD_TAU + 0) * BLOCK + r],
-            w[(_JL_NOM + 0) * BLOCK + r],
-            w[(_LJ_NOM + 0) * BLOCK + r],
-            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[0],
-        )  # fmt: skip
-        tau1, clip1, what1, dhat1 = _axis_torque(
-            mode,
-            w[(_C + P.IL_DIFF + 5) * BLOCK + r],  # z2: Φ̈_d
-            w[(_SIG + 1) * BLOCK + r],
-            w[(_SIG + 4) * BLOCK + r],
-            y[10],
-            w[(_C + P.IL_RATE_HAT + 1) * BLOCK + r],
-            w[(_C + P.IL_DHAT + 1) * BLOCK + r],
-            w[(_CMD_TAU + 1) * BLOCK + r],
-            w[(_JL_NOM + 1) * BLOCK + r],
-            w[(_LJ_NOM + 1) * BLOCK + r],
-            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[1],
-        )  # fmt: skip
-        tau2, clip2, what2, dhat2 = _axis_torque(
-            mode,
-            w[(_C + P.IL_DIFF + 8) * BLOCK + r],  # z2: Φ̈_d
-            w[(_SIG + 2) * BLOCK + r],
-            w[(_SIG + 5) * BLOCK + r],
-            y[11],
-            w[(_C + P.IL_RATE_HAT + 2) * BLOCK + r],
-            w[(_C + P.IL_DHAT + 2) * BLOCK + r],
-            w[(_CMD_TAU + 2) * BLOCK + r],
-            w[(_JL_NOM + 2) * BLOCK + r],
-            w[(_LJ_NOM + 2) * BLOCK + r],
-            h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[2],
-        )  # fmt: skip
-        w[(_C + P.IL_RATE_HAT + 0) * BLOCK + r] = what0
-        w[(_C + P.IL_DHAT + 0) * BLOCK + r] = dhat0
-        w[(_TAU + 0) * BLOCK + r] = tau0
-        w[(_C + P.IL_RATE_HAT + 1) * BLOCK + r] = what1
-        w[(_C + P.IL_DHAT + 1) * BLOCK + r] = dhat1
-        w[(_TAU + 1) * BLOCK + r] = tau1
-        w[(_C + P.IL_RATE_HAT + 2) * BLOCK + r] = what2
-        w[(_C + P.IL_DHAT + 2) * BLOCK + r] = dhat2
-        w[(_TAU + 2) * BLOCK + r] = tau2
-        if clip0 or clip1 or clip2:
-            w[_SAT * BLOCK + r] = 1.0
+        tau0, tau1, tau2 = w[_TAU * BLOCK + r], w[(_TAU + 1) * BLOCK + r], w[(_TAU + 2) * BLOCK + r]
         w[_PEAK_TAU * BLOCK + r] = max(
             w[_PEAK_TAU * BLOCK + r], max(abs(tau0), max(abs(tau1), abs(tau2)))
         )
@@ -592,37 +564,55 @@ def _dist_at(BLOCK, w, r, m):
 
 
 @njit(cache=True, inline="always")
-def _plant_rows(BLOCK, w, mode, g, h, integrator, mixed):
+def _substep_inputs(BLOCK, w, r, mode):
+    """Row ``r``'s arguments of ``dynamics.substep`` from the block's fields: its state,
+    thrust axis, true T/m, commanded angular accelerations and disturbances."""
+    y = _row_state(BLOCK, w, r, mode)
+    axis = dynamics.thrust_direction(y[6], y[7], y[8])
+    wu = (w[(_WU + 0) * BLOCK + r], w[(_WU + 1) * BLOCK + r], w[(_WU + 2) * BLOCK + r])
+    d0, d_mid = _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1)
+    return y, axis, w[_A_TRUE * BLOCK + r], wu, d0, d_mid, _dist_at(BLOCK, w, r, 2)
+
+
+@njit(cache=True, inline="always")
+def _plant_rows(BLOCK, w, mode, g, h, integrator, far_rows):
     """The plant's substep for every row of a block, with the torques of the row loop
-    before (``_WU``): ``dynamics.substep`` with ``near=True``, and where ``mixed``
-    also with ``near=False``, taken for the rows flagged in ``_FAR``."""
+    before (``_WU``): ``dynamics.substep`` with ``near=True``; where ``far_rows``
+    (rows flagged in ``_FAR``) is not 0, those rows take ``near=False`` instead.
+
+    The far rows' substeps run first, for every row into the ``_XFAR`` fields, then the
+    near ones, then the far rows' states are copied in: three loops over the rows, each
+    vectorised, the first and last only for a block that has a far row (as good as
+    never), and each row's work written once, not in a second copy of the loop."""
     # numba types a constant argument (True) as a literal and compiles the callee
     # once per value; a comparison's result is a plain bool, so dynamics.substep
     # compiles once (about 0.5 s of a first compile), and LLVM still folds the flag
     # where it inlines substep.
     near = BLOCK > 0  # True
     far = not near
+    if far_rows:
+        for r in range(BLOCK):
+            y, axis, a, wu, d0, d_mid, d_end = _substep_inputs(BLOCK, w, r, mode)
+            y_far = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, far)
+            for k in range(STATE_DIM):
+                w[(_XFAR + k) * BLOCK + r] = y_far[k]
     for r in range(BLOCK):
-        y = _row_state(BLOCK, w, r, mode)
-        axis = dynamics.thrust_direction(y[6], y[7], y[8])
+        y, axis, a, wu, d0, d_mid, d_end = _substep_inputs(BLOCK, w, r, mode)
         a_nom = w[_A_NOM * BLOCK + r]
         w[(_ACC + 0) * BLOCK + r] += a_nom * axis[0]
         w[(_ACC + 1) * BLOCK + r] += a_nom * axis[1]
         w[(_ACC + 2) * BLOCK + r] += a_nom * axis[2] - g
         w[_PEAK_T * BLOCK + r] = max(w[_PEAK_T * BLOCK + r], w[_THRUST * BLOCK + r])
-        a = w[_A_TRUE * BLOCK + r]
-        wu = (w[(_WU + 0) * BLOCK + r], w[(_WU + 1) * BLOCK + r], w[(_WU + 2) * BLOCK + r])
-        d0, d_mid = _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1)
-        d_end = _dist_at(BLOCK, w, r, 2)
         y_new = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, near)
         for k in range(STATE_DIM):
             w[(_X + k) * BLOCK + r] = y_new[k]
-        if mixed:
-            y_far = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, far)
+    if far_rows:
+        for r in range(BLOCK):
             if w[_FAR * BLOCK + r] > 0.0:
                 for k in range(STATE_DIM):
-                    w[(_X + k) * BLOCK + r] = y_far[k]
-        if mode == MODE_ACCEL_IDEAL:
+                    w[(_X + k) * BLOCK + r] = w[(_XFAR + k) * BLOCK + r]
+    if mode == MODE_ACCEL_IDEAL:
+        for r in range(BLOCK):
             for k in range(3):
                 w[(_X + 6 + k) * BLOCK + r] = w[(_ANG + k) * BLOCK + r]
                 w[(_X + 9 + k) * BLOCK + r] = 0.0
@@ -743,12 +733,9 @@ def _step_blocks(
             # by _vmath.turned where its own turns are small, by sincos otherwise
             # (about three times the cost): a row's result never depends on the
             # other rows of its block (a batch's env steps as the same env alone).
-            # The turned copy of the row loop alone where no row of the block needs
-            # sincos, as good as always; else both copies and a choice per row.
-            if far == 0:  # a constant argument each: two copies of the loop, chosen per block
-                _plant_rows(BLOCK, w, mode, g, h, integrator, False)
-            else:
-                _plant_rows(BLOCK, w, mode, g, h, integrator, True)
+            # The turned loop alone where no row of the block needs sincos, as good
+            # as always; else the far rows' loop too.
+            _plant_rows(BLOCK, w, mode, g, h, integrator, far)
         _unpack(
             BLOCK, w, ix, r0, rows, x, ctrl, params, n_sub, u_real, lumped_pos, lumped_att,
             applied, peak, saturated,
