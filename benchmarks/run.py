@@ -30,7 +30,8 @@ Sections (numbers as in issue 5):
     target's float64 peak (a loop of independent packed FMAs on every thread), and
     the kernel's cost per agent-substep in units of that peak.
  7. cold start: the first ParallelEnv step on ``paper`` (reset and step) in a fresh
-    process with an empty numba cache, seconds.
+    process with an empty numba cache, seconds: the fastest of three such processes,
+    each with the time of a fixed pure-Python loop beside it (the machine's speed).
 
 ``--target avx2`` (or ``QF_BENCH_TARGET=avx2``) measures an AVX2 machine on any
 x86-64 host: the script runs itself again with numba compiling for Haswell (AVX2 +
@@ -591,6 +592,11 @@ def bench_peak(cfg: dict) -> dict:
 
 _COLD_START = """
 import time, numpy as np
+t = time.perf_counter()
+s = 0
+for i in range(2_000_000):  # the speed probe: a fixed pure-Python loop
+    s += i
+probe = time.perf_counter() - t
 t0 = time.perf_counter()
 from quadformation import formation_v0
 t1 = time.perf_counter()
@@ -598,24 +604,45 @@ env = formation_v0.parallel_env(scenario="paper")
 env.reset(seed=0)
 env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
 t2 = time.perf_counter()
-print(t1 - t0, t2 - t1)
+print(probe, t1 - t0, t2 - t1)
 """
 
 
 def bench_cold_start(cfg: dict) -> dict:
     """Import, then reset and first step of a ParallelEnv on paper, in a fresh process
-    with an empty numba cache (every kernel it needs compiles)."""
+    with an empty numba cache (every kernel it needs compiles); ``cold_starts`` such
+    processes one after another, the fastest reported as the other rows report their
+    fastest window.
+
+    Compiling is single-threaded Python, and a shared VM's speed moves by up to twice
+    from one minute to the next: each run also times a fixed pure-Python loop before
+    its import (``probe_s``), so that a slow run shows as one."""
     import tempfile
 
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
-        res = subprocess.run(
-            [sys.executable, "-c", _COLD_START], capture_output=True, text=True, check=True, env=env
+    runs = []
+    for _ in range(cfg.get("cold_starts", 1)):
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+            env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
+            res = subprocess.run(
+                [sys.executable, "-c", _COLD_START],
+                capture_output=True,
+                text=True,
+                check=True,
+                env=env,
+            )
+        probe_s, import_s, first_step_s = (float(v) for v in res.stdout.split()[-3:])
+        notice = [line for line in res.stderr.splitlines() if line.startswith("quadformation:")]
+        runs.append(
+            {
+                "probe_s": probe_s,
+                "import_s": import_s,
+                "first_step_s": first_step_s,
+                "notice": notice,
+            }
         )
-    import_s, first_step_s = (float(v) for v in res.stdout.split()[-2:])
-    notice = [line for line in res.stderr.splitlines() if line.startswith("quadformation:")]
-    return {"import_s": import_s, "first_step_s": first_step_s, "notice": notice}
+    best = min(runs, key=lambda run: run["first_step_s"])
+    return {**best, "runs": runs}
 
 
 # --------------------------------------------------------------------------- report
@@ -727,10 +754,16 @@ def table(r: dict) -> str:
     if cold is None:
         rows.append("| 7 | cold start: skipped (--quick) | | | | ≤ 15 s | n/a |")
     else:
+        runs = cold.get("runs", [cold])
+        each = ", ".join(
+            f"{run['first_step_s']:.1f}"
+            + (f" (probe {run['probe_s']:.2f} s)" if "probe_s" in run else "")
+            for run in runs
+        )
         rows.append(
-            f"| 7 | cold start: first ParallelEnv step on paper, empty numba cache, s "
-            f"(import {cold['import_s']:.1f} s before it) | {cold['first_step_s']:.1f} "
-            f"| | | ≤ 15 | {ok(cold['first_step_s'] <= 15)} |"
+            f"| 7 | cold start: first ParallelEnv step on paper, empty numba cache, s, fastest "
+            f"of {len(runs)} fresh processes: {each} (import {cold['import_s']:.1f} s before "
+            f"it) | {cold['first_step_s']:.1f} | | | ≤ 15 | {ok(cold['first_step_s'] <= 15)} |"
         )
     rows += [
         "",
@@ -804,6 +837,7 @@ CONFIGS = {
         "expert_rows": 12288,
         "physics_batches": (1, 10000),
         "peak_rounds": 2_000,
+        "cold_starts": 3,
     },
     "quick": {
         "repeats": 2,

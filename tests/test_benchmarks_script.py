@@ -137,7 +137,22 @@ def test_avx2_target_runs_itself_again_for_that_cpu(tmp_path: Path) -> None:
 def test_cold_start_reads_the_fresh_process(monkeypatch) -> None:
     """The cold-start row's plumbing: times and notice lines from the subprocess."""
     mod = _load_script()
-    script = "import sys; print('x'); print(0.5, 12.5); print('quadformation: c', file=sys.stderr)"
+    script = (
+        "import os, sys; print('x'); print(0.25, 0.5, float(os.environ['QF_T']));"
+        " print('quadformation: c', file=sys.stderr)"
+    )
     monkeypatch.setattr(mod, "_COLD_START", script)
-    out = mod.bench_cold_start({})
-    assert out == {"import_s": 0.5, "first_step_s": 12.5, "notice": ["quadformation: c"]}
+    monkeypatch.setenv("QF_T", "12.5")
+    one = {"probe_s": 0.25, "import_s": 0.5, "first_step_s": 12.5, "notice": ["quadformation: c"]}
+    assert mod.bench_cold_start({}) == {**one, "runs": [one]}
+    # Several runs: the fastest is the row's, and every run is kept.
+    times = iter(["14.0", "11.5", "13.0"])
+    real_run = mod.subprocess.run
+
+    def run(*args, env, **kwargs):
+        return real_run(*args, env={**env, "QF_T": next(times)}, **kwargs)
+
+    monkeypatch.setattr(mod.subprocess, "run", run)
+    out = mod.bench_cold_start({"cold_starts": 3})
+    assert [r["first_step_s"] for r in out["runs"]] == [14.0, 11.5, 13.0]
+    assert out["first_step_s"] == 11.5 and out["probe_s"] == 0.25
