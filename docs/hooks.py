@@ -732,6 +732,18 @@ def checkpoint_table(name: str) -> str:
 BENCH_RESULTS = Path(__file__).resolve().parent / "results"
 
 
+def _cold_start_cell(cold: dict[str, Any] | None) -> str:
+    """Row 7 of one run: its time, marked over 15 s; where the run timed several fresh
+    processes (the fastest is the row's), each of them."""
+    if cold is None:
+        return "n/a"
+    cell = f"{cold['first_step_s']:.1f}" + ("" if cold["first_step_s"] <= 15 else " (**> 15 s**)")
+    runs = cold.get("runs", [])
+    if len(runs) > 1:
+        cell += " (fastest of " + ", ".join(f"{run['first_step_s']:.1f}" for run in runs) + ")"
+    return cell
+
+
 def bench_targets_table(paths: list[Path] | None = None) -> str:
     """Goal 2 and the target rows of each committed run of ``benchmarks/run.py``,
     one column per run, read from its JSON."""
@@ -779,11 +791,7 @@ def bench_targets_table(paths: list[Path] | None = None) -> str:
             for r, b in zip(runs, physics, strict=True)
         ],
         "7 cold start: first ParallelEnv step, empty cache, s (goal ≤ 15)": [
-            "n/a"
-            if r["cold_start"] is None
-            else f"{r['cold_start']['first_step_s']:.1f}"
-            + ("" if r["cold_start"]["first_step_s"] <= 15 else " (**> 15 s**)")
-            for r in runs
+            _cold_start_cell(r["cold_start"]) for r in runs
         ],
         "load average, 1 min, at start / end": [load(r) for r in runs],
     }

@@ -471,9 +471,9 @@ def _powers(BLOCK, w, beta1, beta2, three_quarters):
 def _torques(
     BLOCK, w, mode, h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max,
 ):  # fmt: skip
-    """A substep's loop over a block's rows for the torques, limits and observers
-    (:func:`_axis_torque`) and each row's RK4 turn bound; returns how many rows turn
-    by more than ``_vmath.SMALL_TURN`` (flagged in ``_FAR``).
+    """A substep's torques, limits and observers (:func:`_axis_torque`), one loop over
+    the block's rows per axis, then each row's peak torque and RK4 turn bound; returns
+    how many rows turn by more than ``_vmath.SMALL_TURN`` (flagged in ``_FAR``).
 
     Straight-line code over one row (its branches can become selects), with a
     constant trip count, so LLVM can vectorise the loop over the rows (see
@@ -580,10 +580,11 @@ def _plant_rows(BLOCK, w, mode, g, h, integrator, far_rows):
     before (``_WU``): ``dynamics.substep`` with ``near=True``; where ``far_rows``
     (rows flagged in ``_FAR``) is not 0, those rows take ``near=False`` instead.
 
-    The far rows' substeps run first, for every row into the ``_XFAR`` fields, then the
-    near ones, then the far rows' states are copied in: three loops over the rows, each
-    vectorised, the first and last only for a block that has a far row (as good as
-    never), and each row's work written once, not in a second copy of the loop."""
+    The far route runs first, for every row of the block into the ``_XFAR`` fields,
+    then the near one, then the far rows' states are copied in: the first and last
+    loops run only for a block with a far row (as good as never). numba copies an
+    inlined function's IR at each call site, and a second copy of the near loop with
+    the far route beside it had made the first compile longer (docs/performance.md)."""
     # numba types a constant argument (True) as a literal and compiles the callee
     # once per value; a comparison's result is a plain bool, so dynamics.substep
     # compiles once (about 0.5 s of a first compile), and LLVM still folds the flag
