@@ -614,9 +614,9 @@ def bench_cold_start(cfg: dict) -> dict:
     processes one after another, the fastest reported as the other rows report their
     fastest window.
 
-    Compiling is single-threaded Python, and a shared VM's speed moves by up to twice
-    from one minute to the next: each run also times a fixed pure-Python loop before
-    its import (``probe_s``), so that a slow run shows as one."""
+    Compiling is single-threaded Python, and a shared VM's speed can move by a
+    factor of two from one minute to the next: each run also times a fixed
+    pure-Python loop before its import (``probe_s``), a hint of the minute's speed."""
     import tempfile
 
     runs = []
