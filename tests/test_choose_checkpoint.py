@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 
-from _scripts import load_script
+from _scripts import ROOT, load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "baselines" / "choose_checkpoint.py"
+SCRIPT = ROOT / "baselines" / "choose_checkpoint.py"
 
 
 def _script() -> Any:

@@ -8,9 +8,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from _scripts import load_script
+from _scripts import ROOT, load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_results.py"
+SCRIPT = ROOT / "benchmarks" / "compare_results.py"
 
 
 def _script() -> Any:

@@ -13,19 +13,22 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import pytest
 
+from _scripts import ROOT, load_script
 from quadformation.studies import benchmark
 from quadformation.studies.reproduce import WINDOW, Config, run_configuration
 
-RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
-# Relative tolerances of docs/reproduction.md, "Results on other machines".
-ANALYTIC_RTOL = 1e-6
-LEARNED_RTOL = 0.05  # means of learned policies' metrics; their intervals are not compared
-LEARNED_FINAL_RTOL = 0.10  # their final-10 s errors (millimetres)
+RESULTS = ROOT / "docs" / "results"
+# Relative tolerances of docs/reproduction.md, "Results on other machines", as
+# benchmarks/compare_results.py applies them: analytic values; learned policies'
+# means (their intervals are not compared); their final-10 s errors (millimetres).
+_TOLERANCES = load_script(ROOT / "benchmarks" / "compare_results.py", "compare_results")
+ANALYTIC_RTOL = _TOLERANCES.ANALYTIC_RTOL
+LEARNED_RTOL = _TOLERANCES.LEARNED_RTOL
+LEARNED_FINAL_RTOL = _TOLERANCES.LEARNED_FINAL_RTOL
 
 
 def _close(got: Any, want: Any, rtol: float, where: str) -> None:
