@@ -76,10 +76,12 @@ def test_the_step_kernels_block_code_asks_for_wide_vectors() -> None:
 # uncached copy of the threaded block code is compiled, with debug information so
 # that LLVM's loop-vectoriser remarks (on stderr) name the lines of world.py, and
 # its IR inspected.
-_ORDER_PROBE = """
+_ORDER_PROBE = r"""
+import re
 import llvmlite.binding as llvm
-llvm.set_option("", "-pass-remarks=loop-vectorize")
+llvm.set_option("", "-pass-remarks=loop-vectorize|loop-unroll")  # peeling: loop-unroll
 llvm.set_option("", "-pass-remarks-analysis=loop-vectorize")
+llvm.set_option("", "-pass-remarks-missed=loop-vectorize")
 import numpy as np
 from numba import njit
 import quadformation as qf
@@ -97,6 +99,16 @@ options = {k: v for k, v in blocks.targetoptions.items() if k not in ("cache", "
 fresh = njit(debug=True, **options)(blocks.py_func)
 fresh(0, 1, *args)
 ir = fresh.inspect_llvm(fresh.signatures[0])
+# The source line (debug information) of each AVX/AVX2 masked store in the machine code.
+asm = fresh.inspect_asm(fresh.signatures[0])
+files = dict(re.findall(r'\.file\s+(\d+)\s+"(?:[^"]*"\s+")?([^"]+)"', asm))
+where = None
+for text in asm.splitlines():
+    loc = re.match(r"\s*\.loc\s+(\d+)\s+(\d+)", text)
+    if loc:
+        where = (files.get(loc.group(1), "?"), loc.group(2))
+    if re.search(r"vmaskmovp[sd]\s+%ymm\d+, %ymm\d+, ", text):
+        print("masked store", *where)
 print(ir.count("@llvm.fma.v{WIDEST}f64"), ir.count("@llvm.fma.f64"))
 """
 # The block code's loops over a block's rows, by the function of world.py each
@@ -133,14 +145,28 @@ def test_the_row_loops_are_vectorised_whoever_compiles_the_helpers_first(tmp_pat
     assert packed > scalar  # the FMAs are packed at the target's full width, not scalar
     with open(world.__file__) as f:
         source = f.read().splitlines()
-    vectorised, judged_scalar = set(), set()
+    vectorised, judged_scalar, peeled = set(), set(), set()
     for line, verdict in re.findall(r"world\.py:(\d+):\d+: (.*)", out.stderr):
         where = _enclosing_function(source, int(line))
         if verdict.startswith("vectorized loop"):
             assert f"vectorization width: {WIDEST}," in verdict, (where, verdict)
             vectorised.add(where)
         elif "vectorization is not beneficial" in verdict:
-            judged_scalar.add(where)
-    assert not judged_scalar  # no loop of the block code left scalar by the cost model
+            judged_scalar.add(source[int(line) - 1].strip())
+        elif "peeled loop" in verdict:
+            peeled.add(where)
+    # No loop of the block code left scalar by the cost model but the copy-in of the
+    # far rows (_plant_rows), which runs only for a block with a far-turning row.
+    assert judged_scalar <= {"if w[_FAR * BLOCK + r] > 0.0:"}, judged_scalar
     for functions in _ROW_LOOPS:
         assert vectorised & functions, functions
+    # A row loop peeled by one iteration is left with 15 of BLOCK = 16, below LLVM's
+    # tiny trip count: it is vectorised with every load and store masked.
+    assert not peeled, peeled
+    # Masked stores (AVX, AVX2: VMASKMOVPD; several times a plain store on AMD Zen 3)
+    # only where _pack starts a new inner loop, once per period: none per substep.
+    masked = {
+        (_enclosing_function(source, int(line)) if name == "world.py" else name)
+        for name, line in re.findall(r"masked store (\S+) (\d+)", out.stdout)
+    }
+    assert masked <= {"_pack"}, masked

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from decimal import Decimal, getcontext
 
 import numpy as np
@@ -273,6 +274,43 @@ def test_fma_rounds_once() -> None:
         assert Decimal(p) + Decimal(err) == Decimal(a) * Decimal(b)
         nonzero += err != 0.0
     assert nonzero > 150
+
+
+@njit(error_model="numpy")
+def _running_max(peaks, xs, out):  # pragma: no cover - compiled
+    for i in range(peaks.shape[0]):
+        for j in range(xs.shape[0]):
+            out[0, i, j] = vm.running_max(peaks[i], xs[j])
+            out[1, i, j] = max(peaks[i], xs[j])
+
+
+@njit(error_model="numpy")
+def _update_peaks(peaks, xs):  # pragma: no cover - compiled
+    for i in range(peaks.shape[0]):
+        peaks[i] = vm.running_max(peaks[i], xs[i])
+
+
+def test_running_max_is_numbas_max_for_a_peak_that_starts_at_zero() -> None:
+    """Bit for bit, for every peak a running maximum from +0 can hold (not NaN, not
+    −0) against any x: NaN, ±0, ±inf, negatives, denormals."""
+    special = [math.nan, -math.nan, 0.0, -0.0, math.inf, -math.inf, 5e-324, -5e-324, 1.0, -1.0]
+    xs = np.array(special + list(np.random.default_rng(3).normal(0, 10, 40)))
+    peaks = np.array([0.0, 5e-324, 0.5, 1.0, 3.0, 1e300, math.inf])
+    out = np.empty((2, peaks.size, xs.size))
+    _running_max(peaks, xs, out)
+    assert np.array_equal(out[0].view(np.uint64), out[1].view(np.uint64))
+
+
+def test_a_loop_updating_peaks_stores_without_masks() -> None:
+    """``w[i] = running_max(w[i], x)`` compiles to plain stores: with ``max`` LLVM
+    stores only where x is larger, a masked store (VMASKMOVPD) on AVX and AVX2."""
+    peaks, xs = np.zeros(64), np.linspace(-1.0, 1.0, 64)
+    _update_peaks(peaks, xs)
+    assert np.array_equal(peaks, np.maximum(xs, 0.0))
+    asm = _update_peaks.inspect_asm(_update_peaks.signatures[0])
+    assert "maxpd" in asm  # vectorised, both with AVX2 and AVX-512
+    assert not re.search(r"vmaskmovpd\s+%ymm\d+, %ymm\d+, ", asm)
+    assert not re.search(r"vmovupd\s+%zmm\d+, [^\n]*\{%k\d\}", asm)
 
 
 @njit(error_model="numpy")

@@ -175,6 +175,34 @@ def fma(typingctx, a, b, c):  # pragma: no cover - compiled
     return types.float64(types.float64, types.float64, types.float64), codegen
 
 
+@intrinsic
+def _maxnum(typingctx, a, b):  # pragma: no cover - compiled
+    """LLVM's ``llvm.maxnum``: the larger of a and b, the other where one is NaN."""
+    if not (a == types.float64 and b == types.float64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.maxnum", [d], ir.FunctionType(d, [d, d]))
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64), codegen
+
+
+@inlined
+def running_max(peak: float, x: float) -> float:
+    """``max(peak, x)`` as numba's ``max`` gives it (x where x > peak, else peak), for
+    a running maximum ``peak`` that is never NaN or −0 (it starts at +0).
+
+    For a loop that updates a stored peak: ``w[i] = max(w[i], x)`` stores w[i]'s own
+    value back where x is not larger, and LLVM makes that a masked store
+    (VMASKMOVPD), which costs several times a plain one on AMD Zen 3. ``llvm.maxnum``
+    is a plain value, so the store stays plain. It agrees with ``max`` where peak is
+    not NaN, but for the order of ±0, which ``x + 0.0`` (−0 becomes +0, every other
+    x itself) removes."""
+    return _maxnum(peak, x + 0.0)
+
+
 # Conversions between float64 and int64 in integer arithmetic: AVX2 has no packed
 # instruction for either (AVX-512DQ has), so LLVM's cost model counts them lane by
 # lane, and with them the loop over (32)'s powers stayed scalar on AVX2 targets.

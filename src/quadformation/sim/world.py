@@ -269,7 +269,7 @@ _ANG = _THRUST + 1  # Φ_d, 3
 _ACC = _ANG + 3  # Σ of the nominal realised acceleration over the substeps, 3
 _PEAK_T = _ACC + 3
 _PEAK_TAU = _PEAK_T + 1
-_SAT = _PEAK_TAU + 1  # 1.0 once a limit clipped the command
+_SAT = _PEAK_TAU + 1  # how many times a limit clipped the command (> 0: saturated)
 _TAU = _SAT + 1  # τ of the last substep, 3
 _CMD_TAU = _TAU + 3  # commanded τ (thrust_torque mode), 3
 _A_TRUE = _CMD_TAU + 3  # T/m
@@ -324,7 +324,6 @@ def _pack(
         w[_MASS * BLOCK + r] = prm[P_MASS]
         w[(_MASS + 1) * BLOCK + r] = prm[P_MASS_NOM]
         w[_CAP * BLOCK + r] = prm[P_THRUST_CAP]
-        w[_PEAK_T * BLOCK + r] = 0.0
         w[_PEAK_TAU * BLOCK + r] = 0.0
         for k in range(3):
             w[(_ACC + k) * BLOCK + r] = 0.0
@@ -370,6 +369,8 @@ def _pack(
         w[_A_TRUE * BLOCK + r] = thrust / w[_MASS * BLOCK + r]
         w[_A_NOM * BLOCK + r] = thrust / w[(_MASS + 1) * BLOCK + r]
         w[_SAT * BLOCK + r] = sat
+        # The thrust holds over the period: its peak over the substeps is this max.
+        w[_PEAK_T * BLOCK + r] = max(0.0, thrust)
         for k in range(3):
             w[(_ANG + k) * BLOCK + r] = ang[k]
     # The disturbances' series, points at the stage times t + j·h/2 (_disturb).
@@ -428,19 +429,35 @@ def _axis_torque(
 
 
 @njit(cache=True, inline="always")
-def _attitude_errors(BLOCK, w, differentiate, deriv, lip, omega, h):
+def _attitude_errors(BLOCK, w, differentiate, source, deriv, lip, omega, h):
     """Acceleration mode, first part of a substep: each axis's differentiator of Φ_d
-    advanced (``differentiate``: ``laws.differentiate``, or in a copy that never
-    runs Levant's ``laws.differentiate_without_levant``), and (32)'s two arguments
-    of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``."""
-    for r in range(BLOCK):
-        for k in range(3):
-            zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
-            ang_d = w[(_ANG + k) * BLOCK + r]
-            z = differentiate(w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, deriv, lip, omega, h)
-            w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK] = z[0], z[1], z[2]
-            w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
-            w[(_SIG + 3 + k) * BLOCK + r] = z[1] - w[(_X + 9 + k) * BLOCK + r]
+    advanced, and (32)'s two arguments of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``.
+
+    ``deriv`` is the gains' source. Where it is ``DERIV_NONE``, z0 is kept and z1 = z2
+    = 0; else ``differentiate`` (``laws.differentiate``, or in a copy that never runs
+    Levant's ``laws.differentiate_without_levant``) runs ``source``, the one other
+    source of the copy, a compile-time constant. The choice is made here, around the
+    row loops, not inside the differentiator: there, with the source known only at
+    run time, the none branch's unchanged z0 was a conditional store, which LLVM makes
+    a masked one (VMASKMOVPD, several times a plain store's cost on AMD Zen 3)."""
+    if deriv == laws.DERIV_NONE:
+        for r in range(BLOCK):
+            for k in range(3):
+                zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
+                w[zi + BLOCK], w[zi + 2 * BLOCK] = 0.0, 0.0
+                w[(_SIG + k) * BLOCK + r] = w[(_ANG + k) * BLOCK + r] - w[(_X + 6 + k) * BLOCK + r]
+                w[(_SIG + 3 + k) * BLOCK + r] = 0.0 - w[(_X + 9 + k) * BLOCK + r]
+    else:
+        for r in range(BLOCK):
+            for k in range(3):
+                zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
+                ang_d = w[(_ANG + k) * BLOCK + r]
+                z = differentiate(
+                    w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, source, lip, omega, h
+                )
+                w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK] = z[0], z[1], z[2]
+                w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
+                w[(_SIG + 3 + k) * BLOCK + r] = z[1] - w[(_X + 9 + k) * BLOCK + r]
 
 
 @njit(cache=True, inline="always")
@@ -497,14 +514,16 @@ def _torques(
                 h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max[k],
             )  # fmt: skip
             w[what], w[dhat], w[(_TAU + k) * BLOCK + r] = w_hat, d_hat, tau
-            if clipped:
-                w[_SAT * BLOCK + r] = 1.0
+            # A count, stored on every row: `if clipped: w[...] = 1.0` (or a max) is a
+            # conditional store, which LLVM makes a masked one (VMASKMOVPD), several
+            # times the cost of a plain store on AMD Zen 3 (docs/performance.md).
+            w[_SAT * BLOCK + r] += 1.0 if clipped else 0.0
     far = 0  # rows whose RK4 stages turn by more than _vmath.SMALL_TURN (an integer sum:
     # a float one would have to keep its order, and keep the loop scalar)
     for r in range(BLOCK):  # the peak torque and each row's RK4 turn bound
         y = _row_state(BLOCK, w, r, mode)
         tau0, tau1, tau2 = w[_TAU * BLOCK + r], w[(_TAU + 1) * BLOCK + r], w[(_TAU + 2) * BLOCK + r]
-        w[_PEAK_TAU * BLOCK + r] = max(
+        w[_PEAK_TAU * BLOCK + r] = vm.running_max(
             w[_PEAK_TAU * BLOCK + r], max(abs(tau0), max(abs(tau1), abs(tau2)))
         )
         wu = (
@@ -512,8 +531,11 @@ def _torques(
             w[(_LJ + 1) * BLOCK + r] * tau1,
             w[(_LJ + 2) * BLOCK + r] * tau2,
         )
-        for k in range(3):
-            w[(_WU + k) * BLOCK + r] = wu[k]
+        # Three stores, not a loop over k: with the loop, LLVM peeled the row loop's
+        # first row, and vectorised the 15 left (below its tiny trip count, 16) with
+        # every load and store masked (VMASKMOVPD, several times a plain store's cost
+        # on AMD Zen 3; tests/test_compile.py checks that no row loop is peeled).
+        w[_WU * BLOCK + r], w[(_WU + 1) * BLOCK + r], w[(_WU + 2) * BLOCK + r] = wu
         turn = dynamics.stage_turns(y, wu, _dist_at(BLOCK, w, r, 0), _dist_at(BLOCK, w, r, 1), h)
         small = (turn[0] <= vm.SMALL_TURN) & (turn[1] <= vm.SMALL_TURN) & (turn[2] <= vm.SMALL_TURN)
         w[_FAR * BLOCK + r] = 0.0 if small else 1.0  # NaN is not small
@@ -603,7 +625,6 @@ def _plant_rows(BLOCK, w, mode, g, h, integrator, far_rows):
         w[(_ACC + 0) * BLOCK + r] += a_nom * axis[0]
         w[(_ACC + 1) * BLOCK + r] += a_nom * axis[1]
         w[(_ACC + 2) * BLOCK + r] += a_nom * axis[2] - g
-        w[_PEAK_T * BLOCK + r] = max(w[_PEAK_T * BLOCK + r], w[_THRUST * BLOCK + r])
         y_new = dynamics.substep(y, axis, a, wu, d0, d_mid, d_end, g, h, integrator, near)
         for k in range(STATE_DIM):
             w[(_X + k) * BLOCK + r] = y_new[k]
@@ -632,8 +653,8 @@ def _unpack(
         e = dynamics.thrust_direction(
             w[(_X + 6) * BLOCK + r], w[(_X + 7) * BLOCK + r], w[(_X + 8) * BLOCK + r]
         )
-        for k in range(3):
-            w[(_E + k) * BLOCK + r] = e[k]
+        # three stores, not a loop over k (see _torques)
+        w[_E * BLOCK + r], w[(_E + 1) * BLOCK + r], w[(_E + 2) * BLOCK + r] = e
     end = (_DIST + 2 * N_CHANNELS) * BLOCK
     for r in range(min(BLOCK, rows - r0)):
         b, i = ix[r], ix[BLOCK + r]
@@ -668,6 +689,8 @@ _MODE = MODE_ACCEL
 _LEVANT = False
 _BETA1_THREE_QUARTERS = True
 _DIFFERENTIATE = laws.differentiate_without_levant  # laws.differentiate where _LEVANT
+# The source the copy's differentiator runs where the gains ask for one (not none).
+_SOURCE = laws.DERIV_LINEAR  # laws.DERIV_LEVANT where _LEVANT
 
 
 def _step_blocks(
@@ -727,7 +750,7 @@ def _step_blocks(
             # powers, on every row. In acceleration mode the differentiators and
             # (32)'s powers come first, in loops of their own.
             if mode == MODE_ACCEL:
-                _attitude_errors(BLOCK, w, _DIFFERENTIATE, deriv, lip, omega, h)
+                _attitude_errors(BLOCK, w, _DIFFERENTIATE, _SOURCE, deriv, lip, omega, h)
                 _powers(BLOCK, w, beta1, beta2, _BETA1_THREE_QUARTERS)
             far = _torques(BLOCK, w, mode, h, a_p, a_d, rho1, rho2, use_obs, enforce, tau_max)
             # The plant (_plant_rows): each row's RK4 stages take their trigonometry
@@ -797,6 +820,7 @@ _BLOCKS = {
             _LEVANT=levant,
             _BETA1_THREE_QUARTERS=three_quarters,
             _DIFFERENTIATE=laws.differentiate if levant else laws.differentiate_without_levant,
+            _SOURCE=laws.DERIV_LEVANT if levant else laws.DERIV_LINEAR,
         )
     )
     for variant, (mode, levant, three_quarters) in _VARIANTS.items()
