@@ -82,9 +82,21 @@ def _affine(action: np.ndarray, offset: FloatArray, scale: FloatArray, out: Floa
     B = 4096 × 3 (a compiled loop: a few µs)."""
     dim = offset.shape[0]
     a, o = action.reshape(-1), out.reshape(-1)
-    for r in range(a.shape[0] // dim):
-        for k in range(dim):
-            o[r * dim + k] = offset[k] + scale[k] * np.float64(a[r * dim + k])
+    rows = a.shape[0] // dim
+    # The action dims (3 and 4) as constants: with the width known only at run time
+    # the loop stayed scalar (about 50 µs at B = 4096 × 3, against 15).
+    if dim == 3:
+        for r in range(rows):
+            for k in range(3):
+                o[r * 3 + k] = offset[k] + scale[k] * np.float64(a[r * 3 + k])
+    elif dim == 4:
+        for r in range(rows):
+            for k in range(4):
+                o[r * 4 + k] = offset[k] + scale[k] * np.float64(a[r * 4 + k])
+    else:
+        for r in range(rows):
+            for k in range(dim):
+                o[r * dim + k] = offset[k] + scale[k] * np.float64(a[r * dim + k])
 
 
 def as_real_array(value: object, where: str = "actions") -> np.ndarray:

@@ -217,10 +217,17 @@ def _observe(
             # A diverged plant (NaN or inf in the state, or a value past float32's
             # range) gives 0 here: the env terminates it (reason "non_finite", or
             # "out_of_bounds" for a finite runaway), and learners' buffers stay
-            # finite. In this pass, not in a second one over the whole batch.
+            # finite. In this pass, not in a second one over the whole batch. First
+            # a test (loads only), then the fix where one fails: a loop that stores
+            # an entry's own value back or 0 becomes masked stores (VMASKMOVPS), which
+            # cost several plain ones on AMD Zen 3.
+            bad = False
             for k in range(size):
-                if not math.isfinite(o[k]):
-                    o[k] = 0.0
+                bad |= not math.isfinite(o[k])
+            if bad:
+                for k in range(size):
+                    if not math.isfinite(o[k]):
+                        o[k] = 0.0
 
 
 # Serial and threaded builds, the threaded one for batches of PARALLEL_BATCH envs
