@@ -163,10 +163,10 @@ def test_the_row_loops_are_vectorised_whoever_compiles_the_helpers_first(tmp_pat
     # A row loop peeled by one iteration is left with 15 of BLOCK = 16, below LLVM's
     # tiny trip count: it is vectorised with every load and store masked.
     assert not peeled, peeled
-    # Masked stores (AVX, AVX2: VMASKMOVPD; several times a plain store on AMD Zen 3)
-    # only where _pack starts a new inner loop, once per period: none per substep.
+    # No masked store (AVX, AVX2: VMASKMOVPD; several times a plain store on AMD Zen
+    # 3): LLVM makes one of a store of "a new value or the field's own".
     masked = {
-        (_enclosing_function(source, int(line)) if name == "world.py" else name)
+        (_enclosing_function(source, int(line)) if name == "world.py" else name, line)
         for name, line in re.findall(r"masked store (\S+) (\d+)", out.stdout)
     }
-    assert masked <= {"_pack"}, masked
+    assert not masked, masked

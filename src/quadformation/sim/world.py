@@ -287,7 +287,8 @@ _FAR = _WU + 3  # 1.0 where the row's RK4 stages turn by more than _vmath.SMALL_
 _SIG = _FAR + 1  # (32)'s arguments of sig, then their powers: angle errors 3, rate errors 3
 _CAP = _SIG + 6  # a failed motor's thrust cap (N; inf when none)
 _XFAR = _CAP + 1  # the plant state after a substep by sincos (rows flagged in _FAR), 12
-N_FIELDS = _XFAR + STATE_DIM  # then the two channels' series states (disturbances.series_start)
+_Z0_HELD = _XFAR + STATE_DIM  # each axis's differentiator z0 as ctrl holds it, 3
+N_FIELDS = _Z0_HELD + 3  # then the two channels' series states (disturbances.series_start)
 
 
 @inlined
@@ -314,6 +315,17 @@ def _pack(
             w[(_X + k) * BLOCK + r] = y[k]
         for k in range(CTRL_DIM):
             w[(_C + k) * BLOCK + r] = c[k]
+        if mode == MODE_ACCEL:
+            # A new inner loop (flag 0): its observers' ω̂ start at the measured rates,
+            # and (in the loop of (26) below) its differentiators' z0 at Φ_d; z1, z2
+            # and d̂' keep what ctrl holds (zero after a reset). The choices are made
+            # here, in scalar code, and below between two fields: a choice between a
+            # new value and the field's own is a masked store in a vectorised loop
+            # (VMASKMOVPD on AVX2, several plain stores' cost on AMD Zen 3).
+            new = c[P.IL_READY] == 0.0
+            for k in range(3):
+                w[(_Z0_HELD + k) * BLOCK + r] = c[P.IL_DIFF + 3 * k]
+                w[(_C + P.IL_RATE_HAT + k) * BLOCK + r] = y[9 + k] if new else c[P.IL_RATE_HAT + k]
         if mode != MODE_THRUST_TORQUE:
             for k in range(3):
                 w[(_U + k) * BLOCK + r] = cmd[b, i, k]
@@ -348,16 +360,14 @@ def _pack(
             )
             ang = (phi_d, theta_d, psi_d)
             if mode == MODE_ACCEL:
-                # A new inner loop (flag 0): its differentiators' z0 start at Φ_d
-                # and its observers' ω̂ at the measured rates (z1, z2 and d̂' keep
-                # what ctrl holds: zero after a reset). Here, not in the substep
-                # loop, where a per-row choice between two loads became a gather.
+                # A new inner loop's z0 start at Φ_d (see the gather above). Here, not
+                # in the substep loop, where a per-row choice between two loads
+                # became a gather.
                 new = w[(_C + P.IL_READY) * BLOCK + r] == 0.0
-                for k in range(3):
-                    z = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
-                    o = (_C + P.IL_RATE_HAT + k) * BLOCK + r
-                    w[z] = ang[k] if new else w[z]
-                    w[o] = w[(_X + 9 + k) * BLOCK + r] if new else w[o]
+                z = (_C + P.IL_DIFF) * BLOCK + r  # axis k's z0 at z + 3·k·BLOCK
+                w[z] = phi_d if new else w[_Z0_HELD * BLOCK + r]
+                w[z + 3 * BLOCK] = theta_d if new else w[(_Z0_HELD + 1) * BLOCK + r]
+                w[z + 6 * BLOCK] = psi_d if new else w[(_Z0_HELD + 2) * BLOCK + r]
                 w[(_C + P.IL_READY) * BLOCK + r] = 1.0
         sat = 0.0
         if enforce and (thrust < t_min or thrust > t_max):
@@ -371,8 +381,7 @@ def _pack(
         w[_SAT * BLOCK + r] = sat
         # The thrust holds over the period: its peak over the substeps is this max.
         w[_PEAK_T * BLOCK + r] = max(0.0, thrust)
-        for k in range(3):
-            w[(_ANG + k) * BLOCK + r] = ang[k]
+        w[_ANG * BLOCK + r], w[(_ANG + 1) * BLOCK + r], w[(_ANG + 2) * BLOCK + r] = ang
     # The disturbances' series, points at the stage times t + j·h/2 (_disturb).
     env, agent = ix[:BLOCK], ix[BLOCK:]
     at_p, at_a = _series_at(BLOCK, ps)
