@@ -90,13 +90,22 @@ def calls_for(fn: Callable[[], object], window: float) -> int:
     return max(1, int(window / max(t, 1e-9)))
 
 
-def compare(fns: dict[str, Callable[[], object]], repeats: int, window: float) -> dict[str, float]:
-    """Best seconds per call of each function, windows interleaved A, B, A, B, …"""
+def compare(
+    fns: dict[str, Callable[[], object]],
+    repeats: int,
+    window: float,
+    windows: dict[str, list[float]] | None = None,
+) -> dict[str, float]:
+    """Best seconds per call of each function, windows interleaved A, B, A, B, …;
+    ``windows``, if given, gets every window's seconds per call, in order."""
     calls = {k: calls_for(f, window) for k, f in fns.items()}
     best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeats):
         for k, f in fns.items():
-            best[k] = min(best[k], _window(f, calls[k]))
+            t = _window(f, calls[k])
+            best[k] = min(best[k], t)
+            if windows is not None:
+                windows.setdefault(k, []).append(t)
     return best
 
 
@@ -363,12 +372,15 @@ def bench_batched(cfg: dict, with_vmas: bool) -> dict:
     for f in fns.values():
         f()
         f()
-    t = compare(fns, cfg["repeats"], cfg["window_big"])
+    windows: dict[str, list[float]] = {}
+    t = compare(fns, cfg["repeats"], cfg["window_big"], windows)
     rows = B * n
     out = {
         "batch": B,
         "n_agents": n,
         "parallel_kernel_threaded": _threaded(),
+        # every window's ms per step, in the order they ran (the rows take the best)
+        "windows_ms": {k: [round(v * 1e3, 4) for v in ts] for k, ts in windows.items()},
         "core_agent_steps_per_s": rows / t["core"],
         "gym_agent_steps_per_s": rows / t["gym"],
         "sb3_agent_steps_per_s": rows / t["sb3"],

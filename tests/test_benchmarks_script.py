@@ -75,6 +75,10 @@ def test_quick_run_with_peers(tmp_path: Path) -> None:
         rate = b[f"{key}_agent_steps_per_s"]
         assert rate > 0 and math.isfinite(rate)
         assert b[f"ratio_{key}"] == pytest.approx(rate / b["vmas_agent_steps_per_s"])
+        # the row is the best of the windows the JSON keeps, one per repeat
+        windows = b["windows_ms"][key]
+        assert len(windows) == res["config"]["repeats"]
+        assert b[f"{key}_step_ms"] == pytest.approx(min(windows), rel=1e-3)
     assert res["batched"]["ratio_gym"] > 0
     assert "MPE2 simple_spread_v3: " in res["table"]
     assert "same run" in res["table"]

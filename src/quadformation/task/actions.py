@@ -79,7 +79,7 @@ def _affine(action: np.ndarray, offset: FloatArray, scale: FloatArray, out: Floa
 
     The same operations and rounding as numpy's broadcast expression, whose
     inner loop over a last axis of 3 or 4 values cost about 0.2 ms for
-    B = 4096 × 3 (a compiled loop: a few µs)."""
+    B = 4096 × 3 (this loop: about 15 µs on a 2-core AMD EPYC)."""
     dim = offset.shape[0]
     a, o = action.reshape(-1), out.reshape(-1)
     rows = a.shape[0] // dim
