@@ -438,6 +438,14 @@ def _axis_torque(
 
 
 @njit(cache=True, inline="always")
+def _sig_arguments(BLOCK, w, r, k, ang_d, rate_d):
+    """(32)'s two arguments of sig for axis ``k`` of row ``r`` into ``_SIG``: Φ_d − Φ and
+    Φ̇_d − Φ̇, with Φ_d = ``ang_d`` and Φ̇_d = ``rate_d`` (the differentiator's z1)."""
+    w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
+    w[(_SIG + 3 + k) * BLOCK + r] = rate_d - w[(_X + 9 + k) * BLOCK + r]
+
+
+@njit(cache=True, inline="always")
 def _attitude_errors(BLOCK, w, differentiate, source, deriv, lip, omega, h):
     """Acceleration mode, first part of a substep: each axis's differentiator of Φ_d
     advanced, and (32)'s two arguments of sig (Φ_d − Φ, Φ̇_d − Φ̇) into ``_SIG``.
@@ -454,8 +462,7 @@ def _attitude_errors(BLOCK, w, differentiate, source, deriv, lip, omega, h):
             for k in range(3):
                 zi = (_C + P.IL_DIFF + 3 * k) * BLOCK + r
                 w[zi + BLOCK], w[zi + 2 * BLOCK] = 0.0, 0.0
-                w[(_SIG + k) * BLOCK + r] = w[(_ANG + k) * BLOCK + r] - w[(_X + 6 + k) * BLOCK + r]
-                w[(_SIG + 3 + k) * BLOCK + r] = 0.0 - w[(_X + 9 + k) * BLOCK + r]
+                _sig_arguments(BLOCK, w, r, k, w[(_ANG + k) * BLOCK + r], 0.0)
     else:
         for r in range(BLOCK):
             for k in range(3):
@@ -465,8 +472,7 @@ def _attitude_errors(BLOCK, w, differentiate, source, deriv, lip, omega, h):
                     w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK], ang_d, source, lip, omega, h
                 )
                 w[zi], w[zi + BLOCK], w[zi + 2 * BLOCK] = z[0], z[1], z[2]
-                w[(_SIG + k) * BLOCK + r] = ang_d - w[(_X + 6 + k) * BLOCK + r]
-                w[(_SIG + 3 + k) * BLOCK + r] = z[1] - w[(_X + 9 + k) * BLOCK + r]
+                _sig_arguments(BLOCK, w, r, k, ang_d, z[1])
 
 
 @njit(cache=True, inline="always")

@@ -73,30 +73,30 @@ class ActionScale:
         return (np.asarray(command, dtype=np.float64) - self.offset) / self.scale
 
 
+@njit(cache=True, inline="always")
+def _affine_rows(a: np.ndarray, offset: FloatArray, scale: FloatArray, o: FloatArray, dim: int):
+    for r in range(a.shape[0] // dim):
+        for k in range(dim):
+            o[r * dim + k] = offset[k] + scale[k] * np.float64(a[r * dim + k])
+
+
 @njit(cache=True)
 def _affine(action: np.ndarray, offset: FloatArray, scale: FloatArray, out: FloatArray) -> None:
     """``out = offset + scale · action`` over the last axis, in float64.
 
     The same operations and rounding as numpy's broadcast expression, whose
     inner loop over a last axis of 3 or 4 values cost about 0.2 ms for
-    B = 4096 × 3 (this loop: about 15 µs on a 2-core AMD EPYC)."""
+    B = 4096 × 3 (this loop: about 15 µs on a 2-core AMD EPYC). The action dims,
+    3 and 4, are constants of the inlined loop: with the width known only at run
+    time the loop stayed scalar (about 50 µs)."""
     dim = offset.shape[0]
     a, o = action.reshape(-1), out.reshape(-1)
-    rows = a.shape[0] // dim
-    # The action dims (3 and 4) as constants: with the width known only at run time
-    # the loop stayed scalar (about 50 µs at B = 4096 × 3, against 15).
     if dim == 3:
-        for r in range(rows):
-            for k in range(3):
-                o[r * 3 + k] = offset[k] + scale[k] * np.float64(a[r * 3 + k])
+        _affine_rows(a, offset, scale, o, 3)
     elif dim == 4:
-        for r in range(rows):
-            for k in range(4):
-                o[r * 4 + k] = offset[k] + scale[k] * np.float64(a[r * 4 + k])
+        _affine_rows(a, offset, scale, o, 4)
     else:
-        for r in range(rows):
-            for k in range(dim):
-                o[r * dim + k] = offset[k] + scale[k] * np.float64(a[r * dim + k])
+        _affine_rows(a, offset, scale, o, dim)
 
 
 def as_real_array(value: object, where: str = "actions") -> np.ndarray:
