@@ -855,6 +855,9 @@ _LIVE = {
     "<!-- live:residual-hop-logstd2-validation -->": lambda: benchmark_results_table(
         "residual_hop_logstd2_validation"
     ),
+    "<!-- live:residual-local-validation -->": lambda: benchmark_results_table(
+        "residual_local_validation"
+    ),
     "<!-- live:residual-checkpoints-validation -->": lambda: checkpoint_table(
         "residual_checkpoints_validation"
     ),
