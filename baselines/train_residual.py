@@ -5,18 +5,19 @@ with one shared policy over every agent of every env (the SB3 VecEnv presents
 agents as rows). From scratch (``--scratch``): action = π(o), held for ``--hold``
 periods (default 1: every period).
 
-    python baselines/train_residual.py --pooled hop --threads 1   # the shipped residual-ppo
+    python baselines/train_residual.py --pooled hop --reward-mode local --threads 1 \
+        --out baselines/weights/residual_ppo.zip               # the shipped residual-ppo
     python baselines/train_residual.py --scratch --policy error --hold 5 --gamma 0.995 \
         --reward-shape bounded --error-scale 1 --reward-mode local --timesteps 25000000 \
         --log-std-init -2.5 --lr 3e-4 --n-steps 256 --epochs 5 --error-integral 5 \
-        --disturbance-estimate 0.5 --threads 1 \
+        --disturbance-estimate 0.5 --pooled hop --threads 1 \
         --out baselines/weights/ippo.zip                       # the shipped ippo (--seed 0)
     python baselines/train_residual.py --scratch --raw-obs --timesteps 4000000 --n-steps 256 \
         --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo
 
-The defaults with ``--pooled hop`` are the shipped residual's (``--seed 0``; the
-shipped seeds 1 and 2 differ only in ``--seed``): the 'error' actor of
+The defaults with ``--pooled hop --reward-mode local`` are the shipped residual's
+(``--seed 0``; the shipped seeds 1 and 2 differ only in ``--seed``): the 'error' actor of
 ``quadformation.policies.learn`` (zero at the formation), each residual held for
 10 control periods, scale 0.75 of the action box, faded out below 0.5 m of
 observed position error
