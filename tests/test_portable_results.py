@@ -149,6 +149,47 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
         f"{gains(SUITES['stress'])} lower mean RMS formation error than `default` on the "
         f"stress suite and {gains(['paper'])} on `paper`" in text
     )
+
+    # The residual's centroid over the benchmark, and its held-out errors, against the expert's.
+    def ratio(rows: list[dict[str, Any]], policy: str, scenario: str, key: str) -> float:
+        (r,) = [r for r in rows if (r["policy"], r["scenario"]) == (policy, scenario)]
+        (e,) = [r for r in rows if (r["policy"], r["scenario"]) == ("expert", scenario)]
+        return r[key]["mean"] / e[key]["mean"]
+
+    scenarios = ["paper", *SUITES["stress"]]
+    centroid = [
+        round(100 * (1 - ratio(bench, m, s, "centroid_error_rms")))
+        for m in SEED_GROUPS["residual-ppo"]
+        for s in scenarios
+    ]
+    assert min(centroid) > 0
+    assert f"Its centroid tracks {min(centroid)}-{max(centroid)} % better than the" in text
+    heldout = [
+        json.loads((RESULTS / f"{name}.json").read_text("utf-8"))
+        for name in ("heldout", "heldout_star5")
+    ]
+    assert (
+        "both its formation and centroid errors are lower than the expert's for every seed" in text
+    )
+    for rows in heldout:
+        for s in {r["scenario"] for r in rows}:
+            for m in SEED_GROUPS["residual-ppo"]:
+                for key in ("formation_error_rms", "centroid_error_rms"):
+                    assert ratio(rows, m, s, key) < 1, (m, s, key)
+    # Its final-10 s error on paper where it exceeds 1.5x the expert's (the seeds, in order).
+    over = sorted(
+        (ratio(bench, m, "paper", "formation_error_rms_final"), m)
+        for m in SEED_GROUPS["residual-ppo"]
+        if ratio(bench, m, "paper", "formation_error_rms_final") > 1.5
+    )
+    finals = {r["policy"]: r for r in bench if r["scenario"] == "paper"}
+    mm = [1e3 * finals[m]["formation_error_rms_final"]["mean"] for _, m in over]
+    expert_mm = 1e3 * finals["expert"]["formation_error_rms_final"]["mean"]
+    assert len(over) == 2
+    assert (
+        f"two seeds settle {over[0][0]:.1f}× and {over[1][0]:.1f}× farther off than the expert "
+        f"({mm[0]:.1f} and {mm[1]:.1f} mm against {expert_mm:.1f} mm)" in text
+    )
     # The learned-only baseline's final error on paper, per training seed, as a range (cm).
     finals = [
         100 * r["formation_error_rms_final"]["mean"]
