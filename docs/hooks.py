@@ -252,6 +252,11 @@ _GAIN_KEYS = {
         "paper) or `normalised` (divided by d_i + b_i, the `default` preset's)",
     ),
     "attitude_observer": ("", "compensate d̂' in (32); `false`: the no-observer ablation"),
+    "position_observer_layer": (
+        "m/s",
+        "boundary layer of (20)'s sign, ≥ 0: 0 (every preset) is the printed sign(v − v̂); "
+        "> 0 uses sat((v − v̂)/layer), so δ̂ is not held on the ±λ2·Tc lattice",
+    ),
 }
 
 # Units of builder and trajectory arguments ([topology], [formation], [reference]).

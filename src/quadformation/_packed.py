@@ -41,7 +41,8 @@ PG_LAMBDA1 = 4  # λ1 of observer (20)
 PG_LAMBDA2 = 5  # λ2 of observer (20)
 PG_OBSERVER = 6  # 1.0: (23) compensates δ̂ of (20); 0.0: it does not
 PG_NORMALISE = 7  # 1.0: (23)'s weights a_ij, b_i divided by d_i + b_i; 0.0: as given
-N_POS_GAINS = 8
+PG_LAYER = 8  # boundary layer of (20)'s sign, m/s (0.0: the printed sign)
+N_POS_GAINS = 9
 
 # Actuator limits, ``world.limits_array(scenario)``.
 LIM_T_MIN = 0  # smallest thrust (N)

@@ -10,7 +10,8 @@ Position loop (acceleration and thrust_torque modes), per agent i and axis::
           period (the observation's ``realised_control``, (10) averaged over the
           period), not the command u_i: the attitude loop realises u_i only
           approximately, and with u_i the observer would count that tracking
-          error u_i − ū_i as part of δ_i.
+          error u_i − ū_i as part of δ_i. Its sign has an optional boundary layer
+          (``Gains.position_observer_layer``; 0, the printed sign, in every preset).
 
 Attitude loop (thrust_torque mode only; in acceleration mode the world runs it
 at the physics rate): (26) → T_d, Φ_d; derivative source; (30) and (32).
@@ -58,6 +59,7 @@ def _expert_kernel(
     k_p, k_d = pos_gains[P.PG_K_P], pos_gains[P.PG_K_D]
     a1, a2 = pos_gains[P.PG_ALPHA1], pos_gains[P.PG_ALPHA2]
     lam1, lam2 = pos_gains[P.PG_LAMBDA1], pos_gains[P.PG_LAMBDA2]
+    layer = pos_gains[P.PG_LAYER]
     use_pobs = pos_gains[P.PG_OBSERVER] > 0.5
     normalise = pos_gains[P.PG_NORMALISE] > 0.5
     a_p, a_d = att_gains[P.AG_A_P], att_gains[P.AG_A_D]
@@ -82,7 +84,7 @@ def _expert_kernel(
                 st[P.EX_VEL_HAT + k] = v
                 st[P.EX_DELTA_HAT + k] = 0.0
             else:
-                st[P.EX_VEL_HAT + k], st[P.EX_DELTA_HAT + k] = laws.observer_step(
+                st[P.EX_VEL_HAT + k], st[P.EX_DELTA_HAT + k] = laws.observer_step_layered(
                     st[P.EX_VEL_HAT + k],
                     st[P.EX_DELTA_HAT + k],
                     st[P.EX_PREV_VEL + k],
@@ -90,6 +92,7 @@ def _expert_kernel(
                     lam1,
                     lam2,
                     tc,
+                    layer,
                 )
             st[P.EX_PREV_VEL + k] = v
         # (23): distributed finite-time formation law.

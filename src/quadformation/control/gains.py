@@ -68,6 +68,10 @@ class Gains:
             "graph" (a_ij and b_i as given, the paper) or "normalised"
             (a_ij/(d_i + b_i) and b_i/(d_i + b_i), d_i = Σ_j a_ij: row-stochastic,
             so an agent's total gain does not grow with its number of neighbours).
+        position_observer_layer: boundary layer of observer (20)'s sign, m/s: 0
+            (every preset) is the printed sign(v − v̂), whose Euler step keeps δ̂
+            on a lattice of spacing λ2·Tc; > 0 replaces it by
+            sat((v − v̂)/layer) (``laws.observer_step_layered``).
     """
 
     k_p: float = 3.5
@@ -89,6 +93,7 @@ class Gains:
     position_observer: bool = True
     attitude_observer: bool = True
     consensus_weights: str = "graph"
+    position_observer_layer: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -110,6 +115,8 @@ class Gains:
                 v = V.check_real(v, where, low=0.0, low_open=True, high=1.0)
             elif f.name == "tilt_limit_deg":
                 v = V.check_real(v, where, low=0.0, high=90.0, high_open=True, unit="deg")
+            elif f.name == "position_observer_layer":
+                v = V.check_real(v, where, low=0.0, high=V.MAX_GAIN, unit="m/s")
             elif f.name == "psi_d":
                 v = V.check_real(v, where, low=-V.MAX_ANGLE, high=V.MAX_ANGLE, unit="rad")
             else:
@@ -160,6 +167,7 @@ class Gains:
         a[P.PG_LAMBDA1], a[P.PG_LAMBDA2] = self.lambda1, self.lambda2
         a[P.PG_OBSERVER] = 1.0 if self.position_observer else 0.0
         a[P.PG_NORMALISE] = 1.0 if self.consensus_weights == "normalised" else 0.0
+        a[P.PG_LAYER] = self.position_observer_layer
         return a
 
 

@@ -85,6 +85,31 @@ def observer_step(
     return xhat + h * (bu + dhat + k1 * sig_half(e)), dhat + h * k2 * sign(e)
 
 
+@inlined
+def layered_sign(x: float, layer: float) -> float:
+    """sign(x) for ``layer`` <= 0; for ``layer`` > 0 the boundary layer
+    sat(x/layer) = min(1, max(−1, x/layer)), linear inside |x| < layer."""
+    if layer <= 0.0 or x >= layer or x <= -layer:
+        return sign(x)
+    return x / layer
+
+
+@inlined
+def observer_step_layered(
+    xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float, layer: float
+) -> tuple[float, float]:
+    """:func:`observer_step` with ``layered_sign`` in the estimate's update.
+
+    Euler-discretised, the printed d̂' = k2·sign(x − x̂) moves d̂ by exactly ±k2·h a
+    step: d̂ stays on a lattice of that spacing and settles into a chatter between
+    two of its points, whose mean is frozen wherever the arrival left it. Inside
+    a boundary layer of width ``layer`` the step is proportional to x − x̂, so d̂
+    can settle anywhere. ``layer`` = 0 is the printed observer, bit for bit.
+    """
+    e = x - xhat
+    return xhat + h * (bu + dhat + k1 * sig_half(e)), dhat + h * k2 * layered_sign(e, layer)
+
+
 # With a tilt limit, the vertical part u_r + g of the thrust vector is kept at
 # least this fraction of g, so the thrust never points sideways or down.
 MIN_VERTICAL_FRACTION = 0.25

@@ -6,6 +6,9 @@ Each policy is a callable mapping a dict of observations to a dict of actions
 * :class:`ExpertPolicy`: the paper's controller (23)+(20) (and (26), (30), (32)
   in ``thrust_torque`` mode) with the env scenario's gains.
 * ``expert-no-observer``: the same without the disturbance observers.
+* ``expert-observer-layer``: the same with a boundary layer of 1 mm/s in the
+  position observer's sign (``Gains.position_observer_layer``), so that its
+  estimate is not held on the lattice of the printed Euler step.
 * ``linear-consensus``: the classical PD consensus law, (23) with α1 = 1 (so
   α2 = 1) and no observer: Lipschitz, asymptotic convergence.
 * ``hover``: the command that holds a nominal quadrotor level (zero u).
@@ -23,7 +26,16 @@ from ..control.gains import PRESETS, Gains
 from .base import act_on_agents
 
 #: The analytic policies, by name (:func:`make_analytic`).
-POLICIES = ("expert", "expert-fast-attitude", "expert-no-observer", "linear-consensus", "hover")
+POLICIES = (
+    "expert",
+    "expert-fast-attitude",
+    "expert-no-observer",
+    "expert-observer-layer",
+    "linear-consensus",
+    "hover",
+)
+# The boundary layer of ``expert-observer-layer`` (m/s): set once, not tuned (docs/benchmark.md).
+OBSERVER_LAYER = 1e-3
 
 
 def _core(env: Any) -> Any:
@@ -177,6 +189,8 @@ def make_analytic(name: str, env: Any) -> Any:
         return ExpertPolicy(env, PRESETS["fast_attitude"])
     if name == "expert-no-observer":
         return ExpertPolicy(env, g.replace(position_observer=False, attitude_observer=False))
+    if name == "expert-observer-layer":
+        return ExpertPolicy(env, g.replace(position_observer_layer=OBSERVER_LAYER))
     if name == "linear-consensus":
         return ExpertPolicy(env, g.replace(alpha1=1.0, position_observer=False))
     if name == "hover":

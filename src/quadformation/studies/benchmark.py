@@ -15,8 +15,9 @@ Policies
 --------
 ``resolve_policy(spec, core)`` accepts
 
-* a name of :data:`quadformation.policies.POLICIES` (``expert``,
-  ``expert-no-observer``, ``linear-consensus``, ``hover``);
+* a name of :data:`quadformation.policies.POLICIES` (``expert``, its variants
+  ``expert-fast-attitude``, ``expert-no-observer`` and ``expert-observer-layer``,
+  ``linear-consensus``, ``hover``);
 * a name of ``policies.sb3.LEARNED_POLICIES`` (``"residual-ppo"`` and ``"ippo"``
   with their ``-seed1``/``-seed2``, and ``"ppo"``): the shipped SB3 weights (see
   :func:`weights_path`);
