@@ -59,6 +59,7 @@ import quadformation as qf
 from quadformation.envs.memory import MemoryVecEnv
 from quadformation.envs.pooling import PooledVecEnv
 from quadformation.envs.residual import HoldVecEnv, ResidualVecEnv
+from quadformation.policies.analytic import OBSERVER_LAYER
 from quadformation.policies.learn import ErrorResidualPolicy, policy_kwargs_for
 from quadformation.studies.benchmark import suite_hash
 from quadformation.task.pooling import POOLINGS, pooled_layout
@@ -93,6 +94,14 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         help="the residual's dead-zone radius, m (quadformation.policies.error_gate):\n"
         "the residual fades out below this observed position error (default: 0.5;\n"
         "0 for no gate)",
+    )
+    p.add_argument(
+        "--base",
+        default="expert",
+        choices=["expert", "expert-observer-layer"],
+        help="the residual's base policy: the training scenario's expert (default), or\n"
+        "that expert with the boundary layer of quadformation.policies.analytic.\n"
+        "OBSERVER_LAYER in observer (20) (recorded as base_observer_layer in the JSON)",
     )
     p.add_argument(
         "--followers-only",
@@ -314,6 +323,8 @@ def _train(args: argparse.Namespace) -> int:
                          "or --policy mlp")  # fmt: skip
     if args.edge_leader and not args.edge:
         raise SystemExit("--edge-leader is a term of the edge actor: pass --edge too")
+    if args.base != "expert" and args.scratch:
+        raise SystemExit("--base applies to the residual only (not with --scratch)")
     if args.followers_only and args.scratch:
         raise SystemExit("--followers-only applies to the residual only (not with --scratch)")
     leak, tau_d = args.error_integral or None, args.disturbance_estimate or None
@@ -329,6 +340,7 @@ def _train(args: argparse.Namespace) -> int:
         else ResidualVecEnv(
             venv,
             scale=args.scale,
+            base=args.base,
             penalty=args.penalty,
             hold=args.hold,
             gate_radius=args.gate_radius or None,
@@ -444,6 +456,10 @@ def _metadata(
         "disturbance_estimate": None if tau_d is None else {"filter_seconds": tau_d},
         "pooled_slots": {None: None, "sum": True}.get(args.pooled, args.pooled),
         "followers_only": args.followers_only or None,
+        # The base's observer (20) boundary layer (m/s), on top of base_gains.
+        "base_observer_layer": OBSERVER_LAYER
+        if not args.scratch and args.base == "expert-observer-layer"
+        else None,
         "actor": ("edge_leader" if args.edge_leader else "edge") if args.edge else None,
         "versions": {"quadformation": qf.__version__, "torch": torch.__version__,
                      "numpy": np.__version__},
@@ -454,6 +470,7 @@ def _metadata(
         del meta["hyperparameters"]["penalty"]
     for entry in (
         "error_integral", "disturbance_estimate", "pooled_slots", "followers_only", "actor",
+        "base_observer_layer",
     ):  # fmt: skip
         if meta[entry] is None:
             del meta[entry]

@@ -358,6 +358,12 @@ def load_sb3(path: Path, core: FormationCore, cache: dict[Path, Any] | None) -> 
     base_gains = (
         None if base is None else get_gains(base, f"{path.with_suffix('.json')}: base_gains")
     )
+    layer = meta.get("base_observer_layer")  # the base's observer (20) boundary layer, m/s
+    if layer is not None:
+        try:
+            base_gains = (base_gains or core.scenario.gains).replace(position_observer_layer=layer)
+        except ValueError as exc:
+            raise ValueError(f"{path.with_suffix('.json')}: base_observer_layer: {exc}") from None
     gate = meta.get("gate_radius") if meta["kind"] == "residual" else None
     followers = bool(meta.get("followers_only", False)) and meta["kind"] == "residual"
     hold = int(meta.get("hold", 1))
