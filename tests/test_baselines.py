@@ -460,6 +460,41 @@ def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
     assert policy.act(rows).shape == (star.n_agents, 3)
 
 
+def test_the_training_script_records_a_layered_base_and_the_loader_rebuilds_it(
+    tmp_path: Path,
+) -> None:
+    """``--base expert-observer-layer``: the residual trains on the expert with the
+    boundary layer in observer (20); the JSON records it (``base_observer_layer``)
+    and the loader's base expert has it, acting as that analytic policy does."""
+    from quadformation.policies import make_policy
+    from quadformation.policies.analytic import OBSERVER_LAYER
+    from quadformation.policies.sb3 import load_sb3
+
+    train = _training_script()
+    out = tmp_path / "layered.zip"
+    argv = [
+        "--base", "expert-observer-layer", "--num-envs", "2", "--episode-seconds", "0.3",
+        "--timesteps", "256", "--n-steps", "32", "--batch-size", "64", "--epochs", "1",
+        "--threads", "1", "--out", str(out),
+    ]  # fmt: skip
+    assert train.main(argv) == 0
+    meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
+    assert meta["base_observer_layer"] == OBSERVER_LAYER and meta["base_gains"] == "default"
+    core = qf.make_vec_core("paper", num_envs=1)
+    policy = load_sb3(out, core, None)
+    assert policy.expert is not None
+    assert policy.expert._expert.gains.position_observer_layer == OBSERVER_LAYER
+    layered = make_policy("expert-observer-layer", core)
+    assert policy.expert._expert.gains == layered._expert.gains
+    # A bad value is refused, by name.
+    meta["base_observer_layer"] = -1.0
+    out.with_suffix(".json").write_text(json.dumps(meta), encoding="utf-8")
+    with pytest.raises(ValueError, match=r"layered.json: base_observer_layer: .*-1.0"):
+        load_sb3(out, core, None)
+    with pytest.raises(SystemExit, match="--base applies to the residual only"):
+        train.main(["--scratch", "--base", "expert-observer-layer", "--out", str(out)])
+
+
 def test_the_training_script_saves_checkpoints_the_benchmark_loads(tmp_path: Path) -> None:
     """``--checkpoint-every N``: the model as it stood each time the learner passed
     another N steps × rows (here 6 rows a step, 2 envs of 3 agents, and an update
