@@ -5,7 +5,8 @@ with one shared policy over every agent of every env (the SB3 VecEnv presents
 agents as rows). From scratch (``--scratch``): action = π(o), held for ``--hold``
 periods (default 1: every period).
 
-    python baselines/train_residual.py --pooled hop --reward-mode local --threads 1 \
+    python baselines/train_residual.py --pooled hop --reward-mode local \
+        --base expert-observer-layer --threads 1 \
         --out baselines/weights/residual_ppo.zip               # the shipped residual-ppo
     python baselines/train_residual.py --scratch --policy error --hold 5 --gamma 0.995 \
         --reward-shape bounded --error-scale 1 --reward-mode local --timesteps 25000000 \
@@ -16,12 +17,14 @@ periods (default 1: every period).
         --lr 3e-4 --log-std-init -0.5 --target-kl 0.02 --threads 1 \
         --out baselines/weights/ppo_scratch.zip                # the shipped ppo
 
-The defaults with ``--pooled hop --reward-mode local`` are the shipped residual's
-(``--seed 0``; the shipped seeds 1 and 2 differ only in ``--seed``): the 'error' actor of
+The defaults with ``--pooled hop --reward-mode local --base expert-observer-layer``
+are the shipped residual's (``--seed 0``; the shipped seeds 1 and 2 differ only in
+``--seed``): the 'error' actor of
 ``quadformation.policies.learn`` (zero at the formation), each residual held for
 10 control periods, scale 0.75 of the action box, faded out below 0.5 m of
 observed position error
-(``--gate-radius``), on the training scenario's expert (the ``default`` preset),
+(``--gate-radius``), on the training scenario's expert (the ``default`` preset,
+with the boundary layer in observer (20)),
 reading its neighbours pooled into two sums split by hops to the leader.
 docs/benchmark.md tells why.
 

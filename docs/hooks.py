@@ -863,6 +863,9 @@ _LIVE = {
     "<!-- live:residual-local-validation -->": lambda: benchmark_results_table(
         "residual_local_validation"
     ),
+    "<!-- live:residual-layer-validation -->": lambda: benchmark_results_table(
+        "residual_layer_validation"
+    ),
     "<!-- live:residual-checkpoints-validation -->": lambda: checkpoint_table(
         "residual_checkpoints_validation"
     ),

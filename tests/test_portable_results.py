@@ -176,19 +176,16 @@ def test_the_readmes_headline_numbers_are_the_committed_results() -> None:
             for m in SEED_GROUPS["residual-ppo"]:
                 for key in ("formation_error_rms", "centroid_error_rms"):
                     assert ratio(rows, m, s, key) < 1, (m, s, key)
-    # Its final-10 s error on paper where it exceeds 1.5x the expert's (the seeds, in order).
-    over = sorted(
-        (ratio(bench, m, "paper", "formation_error_rms_final"), m)
+    # Its final-10 s error against the expert's, the largest ratio over seeds and scenarios.
+    worst = max(
+        ratio(bench, m, s, "formation_error_rms_final")
         for m in SEED_GROUPS["residual-ppo"]
-        if ratio(bench, m, "paper", "formation_error_rms_final") > 1.5
+        for s in scenarios
     )
-    finals = {r["policy"]: r for r in bench if r["scenario"] == "paper"}
-    mm = [1e3 * finals[m]["formation_error_rms_final"]["mean"] for _, m in over]
-    expert_mm = 1e3 * finals["expert"]["formation_error_rms_final"]["mean"]
-    assert len(over) == 2
+    assert worst <= 1.5
     assert (
-        f"two seeds settle {over[0][0]:.1f}× and {over[1][0]:.1f}× farther off than the expert "
-        f"({mm[0]:.1f} and {mm[1]:.1f} mm against {expert_mm:.1f} mm)" in text
+        f"its final error is at most {worst:.2f}× the expert's on every scenario for every seed"
+        in text
     )
     # The learned-only baseline's final error on paper, per training seed, as a range (cm).
     finals = [
