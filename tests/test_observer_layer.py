@@ -14,20 +14,30 @@ from numba import njit
 
 import quadformation as qf
 from quadformation import _packed as P
+from quadformation._compile import inlined
 from quadformation.control import laws
 from quadformation.control.gains import DEFAULT, PRESETS
 from quadformation.policies.analytic import OBSERVER_LAYER, POLICIES, make_analytic
 from quadformation.studies.benchmark import make_core
 
 
+@inlined
+def _printed_step(xhat, dhat, x, bu, k1, k2, h):  # pragma: no cover - compiled
+    """(20) as printed, written out here, compiled as the kernels' helpers are."""
+    e = x - xhat
+    return xhat + h * (bu + dhat + k1 * laws.sig_half(e)), dhat + h * k2 * laws.sign(e)
+
+
 @njit(cache=False)
 def _both_steps(xh, dh, x, bu, layer):  # pragma: no cover - compiled
+    """Columns 0-1: the printed step of (20); 2-3: the layered one."""
     n = xh.shape[0]
     out = np.empty((n, 4))
+    k1, k2, h = 4.0, 1.0, 0.01
     for i in range(n):
-        out[i, 0], out[i, 1] = laws.observer_step(xh[i], dh[i], x[i], bu[i], 4.0, 1.0, 0.01)
+        out[i, 0], out[i, 1] = _printed_step(xh[i], dh[i], x[i], bu[i], k1, k2, h)
         out[i, 2], out[i, 3] = laws.observer_step_layered(
-            xh[i], dh[i], x[i], bu[i], 4.0, 1.0, 0.01, layer
+            xh[i], dh[i], x[i], bu[i], k1, k2, h, layer
         )
     return out
 

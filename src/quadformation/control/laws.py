@@ -68,24 +68,6 @@ def sign(x: float) -> float:
 
 
 @inlined
-def observer_step(
-    xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float
-) -> tuple[float, float]:
-    """One Euler step of the finite-time disturbance observer (20) / (30).
-
-    For a channel ``ẋ = b·u + d`` with measured ``x`` (a velocity or an Euler rate)::
-
-        x̂' = b·u + d̂ + k1·sig^{1/2}(x − x̂)
-        d̂' = k2·sign(x − x̂)
-
-    ``(k1, k2)`` are ``(λ1, λ2)`` in (20) and ``(ρ1, ρ2)`` in (30).
-    Returns the updated ``(x̂, d̂)``.
-    """
-    e = x - xhat
-    return xhat + h * (bu + dhat + k1 * sig_half(e)), dhat + h * k2 * sign(e)
-
-
-@inlined
 def layered_sign(x: float, layer: float) -> float:
     """sign(x) for ``layer`` <= 0; for ``layer`` > 0 the boundary layer
     sat(x/layer) = min(1, max(−1, x/layer)), linear inside |x| < layer."""
@@ -98,16 +80,32 @@ def layered_sign(x: float, layer: float) -> float:
 def observer_step_layered(
     xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float, layer: float
 ) -> tuple[float, float]:
-    """:func:`observer_step` with ``layered_sign`` in the estimate's update.
+    """One Euler step of the finite-time disturbance observer (20) / (30).
 
-    Euler-discretised, the printed d̂' = k2·sign(x − x̂) moves d̂ by exactly ±k2·h a
-    step: d̂ stays on a lattice of that spacing and settles into a chatter between
-    two of its points, whose mean is frozen wherever the arrival left it. Inside
-    a boundary layer of width ``layer`` the step is proportional to x − x̂, so d̂
-    can settle anywhere. ``layer`` = 0 is the printed observer, bit for bit.
+    For a channel ``ẋ = b·u + d`` with measured ``x`` (a velocity or an Euler rate)::
+
+        x̂' = b·u + d̂ + k1·sig^{1/2}(x − x̂)
+        d̂' = k2·sign(x − x̂)        (``layer`` = 0: as printed)
+
+    ``(k1, k2)`` are ``(λ1, λ2)`` in (20) and ``(ρ1, ρ2)`` in (30).
+    Returns the updated ``(x̂, d̂)``.
+
+    Euler-discretised, the printed d̂' moves d̂ by exactly ±k2·h a step: d̂ stays on
+    a lattice of that spacing and settles into a chatter between two of its
+    points, whose mean is frozen wherever the arrival left it. With ``layer`` > 0
+    the sign is ``layered_sign``: inside the boundary layer |x − x̂| < ``layer``
+    the step is proportional to x − x̂, so d̂ can settle anywhere.
     """
     e = x - xhat
     return xhat + h * (bu + dhat + k1 * sig_half(e)), dhat + h * k2 * layered_sign(e, layer)
+
+
+@inlined
+def observer_step(
+    xhat: float, dhat: float, x: float, bu: float, k1: float, k2: float, h: float
+) -> tuple[float, float]:
+    """The printed observer step: :func:`observer_step_layered` without a layer."""
+    return observer_step_layered(xhat, dhat, x, bu, k1, k2, h, 0.0)
 
 
 # With a tilt limit, the vertical part u_r + g of the thrust vector is kept at
