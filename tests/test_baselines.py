@@ -430,6 +430,13 @@ def test_the_training_script_ships_a_model_that_reads_its_memory(tmp_path: Path)
         train.main(["--threads", "0", "--out", str(tmp_path / "r.zip")])
 
 
+# A training run of the script small enough for a test: 2 envs, 256 learner steps.
+_TOY_RUN = [
+    "--num-envs", "2", "--episode-seconds", "0.3", "--timesteps", "256", "--n-steps", "32",
+    "--batch-size", "64", "--epochs", "1", "--threads", "1",
+]  # fmt: skip
+
+
 @pytest.mark.parametrize(("flag", "meta_value"), [([], True), (["hop"], "hop")])
 def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
     tmp_path: Path, flag: list[str], meta_value: bool | str
@@ -443,11 +450,7 @@ def test_the_training_script_ships_a_pooled_residual_that_runs_on_any_graph(
 
     train = _training_script()
     out = tmp_path / "toy.zip"
-    argv = [
-        "--pooled", *flag, "--num-envs", "2", "--episode-seconds", "0.3", "--timesteps", "256",
-        "--n-steps", "32", "--batch-size", "64", "--epochs", "1", "--threads", "1",
-        "--out", str(out),
-    ]  # fmt: skip
+    argv = ["--pooled", *flag, *_TOY_RUN, "--out", str(out)]
     assert train.main(argv) == 0
     meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
     assert meta["pooled_slots"] == meta_value and meta["kind"] == "residual"
@@ -472,11 +475,7 @@ def test_the_training_script_records_a_layered_base_and_the_loader_rebuilds_it(
 
     train = _training_script()
     out = tmp_path / "layered.zip"
-    argv = [
-        "--base", "expert-observer-layer", "--num-envs", "2", "--episode-seconds", "0.3",
-        "--timesteps", "256", "--n-steps", "32", "--batch-size", "64", "--epochs", "1",
-        "--threads", "1", "--out", str(out),
-    ]  # fmt: skip
+    argv = ["--base", "expert-observer-layer", *_TOY_RUN, "--out", str(out)]
     assert train.main(argv) == 0
     meta = json.loads(out.with_suffix(".json").read_text(encoding="utf-8"))
     assert meta["base_observer_layer"] == OBSERVER_LAYER and meta["base_gains"] == "default"
